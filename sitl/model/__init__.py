@@ -12,7 +12,11 @@ flapping), :mod:`.powertrain` (motor, ESC, battery), :mod:`.dynamics` (rigid
 body, ground contact, integrator), :mod:`.frames` (attitude conventions).
 """
 
-from .dynamics import N_STATE, default_env
+from . import _kernel_cache
+
+_kernel_cache.ensure_fresh()
+
+from .dynamics import N_STATE, default_env  # noqa: E402
 from .model import Model, Trim, TrimError, make_state
 from .schema import ConfigError
 from .vehicle import DEFAULT_VEHICLE, VARIANTS, Vehicle, load_vehicle
