@@ -1,0 +1,83 @@
+"""``quadsitl plant``: run the plant process."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def add_plant_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vehicle", metavar="FILE", help="vehicle file (default: the paper's)")
+    p.add_argument("--variant", choices=("extended", "no_gyro", "simple_thrust"),
+                   help="model variant (default: the vehicle file's)")
+    p.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="instance N: port and system id offset by N")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback)")
+    p.add_argument("--port", type=int, default=4560, help="HIL UDP port before the offset")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance only when the autopilot answered the last frame")
+    p.add_argument("--speed", type=float, default=None, metavar="F",
+                   help="speed factor against the wall clock (default 1 in real time; "
+                        "as fast as possible in lockstep)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random process")
+    p.add_argument("--physics-rate", type=float, default=1000.0, metavar="HZ")
+    p.add_argument("--frame-rate", type=float, default=250.0, metavar="HZ",
+                   help="sensor frame (HIL_SENSOR) rate")
+    p.add_argument("--log-rate", type=float, default=50.0, metavar="HZ",
+                   help="truth log rows per simulated second")
+    p.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"),
+                   help="home latitude, longitude (deg) and altitude MSL (m)")
+    p.add_argument("--initial-state", metavar="FILE",
+                   help="YAML file placing the vehicle (e.g. airborne with a misalignment)")
+    p.add_argument("--duration", type=float, default=float("inf"), metavar="S",
+                   help="stop after S simulated seconds")
+    p.add_argument("--run-dir", metavar="DIR", help="where to write the truth log "
+                   "(default runs/plant-<time>)")
+
+
+def _cmd_plant(args: argparse.Namespace) -> int:
+    from .initial_state import load_initial_state
+    from .model import load_vehicle
+    from .plant import DEFAULT_HOME, Plant, Rates
+    from .server import PlantServer, ServerConfig, install_signal_handlers
+
+    vehicle = load_vehicle(args.vehicle)
+    initial = load_initial_state(args.initial_state) if args.initial_state else None
+    rates = Rates(physics_hz=args.physics_rate, frame_hz=args.frame_rate,
+                  log_hz=min(args.log_rate, args.frame_rate))
+    try:
+        rates.check()
+    except ValueError as exc:
+        from gcs_tools.cli import UserError
+        raise UserError(str(exc)) from None
+    run_dir = Path(args.run_dir) if args.run_dir else \
+        Path("runs") / time.strftime(f"plant-%Y%m%d-%H%M%S-i{args.instance}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    plant = Plant(vehicle, seed=args.seed, rates=rates, home=tuple(args.home or DEFAULT_HOME),
+                  initial=initial, variant=args.variant)
+    speed = args.speed if args.speed is not None else (0.0 if args.lockstep else 1.0)
+    cfg = ServerConfig(host=args.host, port=args.port + args.instance,
+                       system_id=1 + args.instance, lockstep=args.lockstep, speed=speed,
+                       duration_s=args.duration, run_dir=run_dir)
+    server = PlantServer(plant, cfg)
+    install_signal_handlers(server)
+    log.info("plant %s (%s) on udp %s:%d, %s, run dir %s", vehicle.name, plant.model.variant,
+             cfg.host, cfg.port, "lockstep" if cfg.lockstep else f"{speed:g}x real time",
+             run_dir)
+    reason = server.run()
+    log.info("plant stopped at t=%.3f s: %s (%d frames, %d bad datagrams, %d rejected, "
+             "%d resent)", plant.time_s, reason, plant.status.frames,
+             server.link.counters.bad_frames, server.rejected, server.resends)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plant", help="run the plant (simulated vehicle) process",
+                       description="Run the simulated quadrotor: physics, sensors and the "
+                                   "HIL MAVLink link on UDP 127.0.0.1:4560+N.")
+    add_plant_arguments(p)
+    p.set_defaults(func=_cmd_plant)

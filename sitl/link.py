@@ -1,0 +1,119 @@
+"""The plant's MAVLink 2 transport: one UDP socket, pymavlink as the codec.
+
+Datagram-bounded parsing: every datagram is parsed on its own, so a
+truncated or hostile datagram can never corrupt the next one.  Frames with
+a bad CRC, unknown message ids or garbage are dropped and counted, never
+raised to the caller.
+"""
+
+from __future__ import annotations
+
+import logging
+import select
+import socket
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import all as mavlink
+
+log = logging.getLogger(__name__)
+
+MAX_DATAGRAM = 65535
+
+
+@dataclass
+class LinkCounters:
+    datagrams: int = 0
+    messages: int = 0
+    bad_frames: int = 0       # CRC errors, truncated or unparsable bytes
+    bad_payloads: int = 0     # decoded but rejected by the application (NaN, wrong sizes)
+    sent: int = 0
+
+
+class _NullFile:
+    def write(self, _data):
+        return 0
+
+
+class UdpLink:
+    """A bound UDP socket speaking MAVLink 2 as (system_id, component_id)."""
+
+    def __init__(self, host: str, port: int, system_id: int, component_id: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        try:
+            self.sock.bind((host, port))
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(f"cannot bind UDP {host}:{port}: {exc.strerror}") from None
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+        self.mav = mavlink.MAVLink(_NullFile(), srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.counters = LinkCounters()
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def pack(self, msg) -> bytes:
+        return msg.pack(self.mav)
+
+    def send_bytes(self, data: bytes, addr) -> None:
+        try:
+            self.sock.sendto(data, addr)
+            self.counters.sent += 1
+        except OSError as exc:        # peer gone (ECONNREFUSED on loopback): not our problem
+            log.debug("send to %s failed: %s", addr, exc)
+
+    def send(self, msgs, addr) -> None:
+        """Send one or several messages in a single datagram."""
+        self.send_bytes(b"".join(m.pack(self.mav) for m in msgs), addr)
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until a datagram is readable or the timeout passes."""
+        r, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
+        return bool(r)
+
+    def receive(self):
+        """All messages of all pending datagrams, as (msg, addr) pairs."""
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError as exc:        # ICMP port unreachable surfaces here on Linux
+                log.debug("recv: %s", exc)
+                continue
+            self.counters.datagrams += 1
+            out.extend((m, addr) for m in self.parse(data))
+
+    def parse(self, data: bytes):
+        """Decode one datagram; bad frames are counted and skipped."""
+        mav = self.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+        before_bad = mav.total_receive_errors
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except Exception:                 # pymavlink raises on some garbage; never crash on input
+            msgs = []
+            self.counters.bad_frames += 1
+        good = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.counters.bad_frames += 1
+            else:
+                good.append(m)
+        self.counters.bad_frames += mav.total_receive_errors - before_bad
+        # leftover bytes (a truncated frame) are garbage too
+        if mav.buf_len() > 0:
+            self.counters.bad_frames += 1
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        self.counters.messages += len(good)
+        return good

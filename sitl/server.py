@@ -1,0 +1,397 @@
+"""The plant process: the plant on a UDP port, speaking HIL MAVLink to the autopilot.
+
+Per frame the plant sends one datagram holding RAW_RPM × 4, ODOMETRY (full
+precision truth), HIL_GPS when due, HIL_STATE_QUATERNION (50 Hz),
+BATTERY_STATUS (10 Hz), HEARTBEAT (1 Hz) and, last, HIL_SENSOR, which
+closes the frame.  The autopilot answers with HIL_ACTUATOR_CONTROLS whose
+``time_usec`` is the frame's.
+
+Clock modes:
+
+- real time (default) or ``speed`` times real time: the plant paces itself
+  on the wall clock and uses the latest command; if the autopilot falls
+  silent for ``actuator_timeout_s`` the motors get zero and the vehicle
+  falls under physics;
+- lockstep: the plant advances only when the autopilot has answered the
+  current frame; a frame without an answer is resent after
+  ``resend_timeout_s`` (a lost datagram in either direction), a stale or
+  duplicated answer is recognised by its ``time_usec``.  Paced to ``speed``
+  if given, else as fast as both processes go.
+
+The plant is its own MAVLink component (system 1 + instance, component
+:data:`COMPONENT_ID`): SIM_* parameters over the PARAM protocol and
+MAV_CMD_INJECT_FAILURE over the command protocol, reachable directly or
+routed through the autopilot.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import all as mavlink
+
+from .link import UdpLink
+from .model import dynamics as dyn
+from .plant import Plant
+from .simparams import BY_NAME, SimParams
+from .truthlog import TruthLog
+
+log = logging.getLogger(__name__)
+
+COMPONENT_ID = mavlink.MAV_COMP_ID_USER1        # 25: the simulator's own component
+HIL_PORT = 4560
+ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+LOCKSTEP_FLAG = 1                               # HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+MAV_CMD_SIM_PLACE = mavlink.MAV_CMD_USER_1      # our command: place the vehicle (see README)
+UINT16_MAX = 65535
+_NAN21 = [math.nan] + [0.0] * 20
+
+
+@dataclass(frozen=True)
+class ServerConfig:
+    host: str = "127.0.0.1"
+    port: int = HIL_PORT
+    system_id: int = 1
+    lockstep: bool = False
+    speed: float = 0.0               # 0: lockstep as fast as possible; real time uses 1.0
+    actuator_timeout_s: float = 0.5  # real time: motors to zero when the autopilot is silent
+    resend_timeout_s: float = 0.05   # lockstep: resend an unanswered frame
+    duration_s: float = math.inf     # simulated seconds to run (tests, scenarios)
+    run_dir: Path | None = None
+
+
+class PlantServer:
+    """Runs a :class:`Plant` behind a UDP socket until stopped."""
+
+    def __init__(self, plant: Plant, cfg: ServerConfig):
+        self.plant = plant
+        self.cfg = cfg
+        self.link = UdpLink(cfg.host, cfg.port, cfg.system_id, COMPONENT_ID)
+        self.mav = self.link.mav
+        self.peer = None                  # the autopilot's address
+        self.u_cmd = np.zeros(4)          # last commands, V (for the log)
+        self.controls = [0.0] * 4
+        self.armed = False
+        self.answered_us = -1             # time_usec of the last accepted answer
+        self.last_actuator_wall = -math.inf
+        self.resends = 0
+        self.rejected = 0
+        self.running = True
+        self.params = SimParams(plant, self._counters)
+        self.truth = TruthLog(cfg.run_dir / "truth.npy") if cfg.run_dir else None
+        self._frame_bytes = b""
+
+    # --- counters exposed as parameters ------------------------------------------------
+    def _counters(self) -> dict:
+        return {"SIM_RX_BAD": self.link.counters.bad_frames, "SIM_RX_DROP": self.rejected,
+                "SIM_RESEND": self.resends}
+
+    def stop(self, *_args) -> None:
+        self.running = False
+
+    # --- frame encoding ----------------------------------------------------------------
+    def _encode_frame(self) -> bytes:
+        plant = self.plant
+        frame = plant.frame()
+        mav = self.mav
+        t_us = frame.time_us
+        x = plant.x
+        out = []
+        if frame.rotor_speed_rad_s is not None:
+            for j in range(4):
+                out.append(mav.raw_rpm_encode(j, float(frame.rotor_speed_rad_s[j]) * 30.0
+                                              / math.pi))
+        q = x[dyn.X_Q:dyn.X_Q + 4]
+        R = dyn.dcm_from_quat(q[0], q[1], q[2], q[3])
+        v_b = R.T @ x[dyn.X_V:dyn.X_V + 3]
+        out.append(mav.odometry_encode(
+            t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+            x[0], x[1], x[2], q.tolist(), v_b[0], v_b[1], v_b[2], x[10], x[11], x[12],
+            _NAN21, _NAN21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
+        if frame.gps is not None:
+            g = frame.gps
+            out.append(mav.hil_gps_encode(
+                t_us, g.fix_type, g.lat_degE7, g.lon_degE7, g.alt_mm, g.eph_cm, g.epv_cm,
+                g.vel_cm_s, g.vn_cm_s, g.ve_cm_s, g.vd_cm_s, g.cog_cdeg, g.satellites))
+        if frame.truth_due:
+            out.append(self._state_quaternion(t_us))
+        if frame.battery_due:
+            out.append(self._battery_status())
+        if plant.frame_index % int(round(plant.rates.frame_hz)) == 0:
+            out.append(mav.heartbeat_encode(mavlink.MAV_TYPE_GENERIC,
+                                            mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                            mavlink.MAV_STATE_ACTIVE))
+        imu = frame.imu
+        out.append(mav.hil_sensor_encode(
+            t_us, imu.accel_b[0], imu.accel_b[1], imu.accel_b[2],
+            imu.gyro_b[0], imu.gyro_b[1], imu.gyro_b[2],
+            imu.mag_b_G[0], imu.mag_b_G[1], imu.mag_b_G[2],
+            imu.abs_pressure_hPa, 0.0, imu.pressure_alt_m, imu.temperature_C,
+            imu.fields_updated))
+        return b"".join(m.pack(mav) for m in out)
+
+    def _state_quaternion(self, t_us: int):
+        plant = self.plant
+        x = plant.x
+        lat0, lon0, alt0 = plant.home
+        lat = lat0 + math.degrees(x[0] / 6378137.0)
+        lon = lon0 + math.degrees(x[1] / (6378137.0 * math.cos(math.radians(lat0))))
+        f = plant.model.aux[dyn.AUX_SPECIFIC_FORCE:dyn.AUX_SPECIFIC_FORCE + 3]
+        airspeed = math.sqrt(float(np.sum((x[3:6] - plant.env[0:3]) ** 2)))
+        return self.mav.hil_state_quaternion_encode(
+            t_us, x[6:10].tolist(), x[10], x[11], x[12], int(round(lat * 1e7)),
+            int(round(lon * 1e7)), int(round((alt0 - x[2]) * 1000)),
+            _clip16(x[3] * 100), _clip16(x[4] * 100), _clip16(x[5] * 100),
+            min(int(airspeed * 100), UINT16_MAX), min(int(airspeed * 100), UINT16_MAX),
+            _clip16(f[0] / 9.80665 * 1000), _clip16(f[1] / 9.80665 * 1000),
+            _clip16(f[2] / 9.80665 * 1000))
+
+    def _battery_status(self):
+        plant = self.plant
+        aux = plant.model.aux
+        v_bus = plant.v_bus
+        current = aux[dyn.AUX_PBAT] / max(v_bus, 1e-3)
+        soc = float(plant.x[dyn.X_SOC])
+        cells = [min(int(round(v_bus * 1000)), UINT16_MAX - 1)] + [UINT16_MAX] * 9
+        capacity = self.params.get("SIM_BAT_CAP")
+        used_mAh = int(round((plant.vehicle.battery.initial_soc - soc) * capacity * 1000))
+        return self.mav.battery_status_encode(
+            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
+            int(round(current * 100)), max(used_mAh, 0), -1, int(round(soc * 100)))
+
+    # --- incoming ------------------------------------------------------------------------
+    def _handle(self, msg, addr) -> None:
+        kind = msg.get_type()
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            self._on_actuators(msg, addr)
+        elif kind == "HEARTBEAT":
+            if self.peer is None and msg.get_srcComponent() != COMPONENT_ID:
+                self._set_peer(addr)
+        elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            if self._for_us(msg):
+                self._on_param(msg, addr)
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if self._for_us(msg, broadcast_ok=msg.command in (
+                    mavlink.MAV_CMD_INJECT_FAILURE, MAV_CMD_SIM_PLACE)):
+                self._on_command(msg, addr)
+
+    def _for_us(self, msg, broadcast_ok: bool = True) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        if ts not in (0, self.cfg.system_id):
+            return False
+        return tc == COMPONENT_ID or (tc == 0 and broadcast_ok)
+
+    def _set_peer(self, addr) -> None:
+        if addr != self.peer:
+            log.info("autopilot at %s:%d", addr[0], addr[1])
+            self.peer = addr
+            if self._frame_bytes:
+                self.link.send_bytes(self._frame_bytes, addr)
+
+    def _on_actuators(self, msg, addr) -> None:
+        controls = msg.controls[:4]
+        if not all(math.isfinite(c) for c in controls):
+            self.rejected += 1
+            return
+        self._set_peer(addr)
+        t_us = msg.time_usec
+        if self.cfg.lockstep:
+            if t_us != self.plant.time_us or t_us == self.answered_us:
+                return                     # stale, duplicate or ahead: not this frame's answer
+        self.answered_us = t_us
+        self.controls = [float(c) for c in controls]
+        self.armed = bool(msg.mode & ARMED_FLAG)
+        self.last_actuator_wall = time.monotonic()
+
+    def _on_param(self, msg, addr) -> None:
+        kind = msg.get_type()
+        names = self.params.names()
+        if kind == "PARAM_REQUEST_LIST":
+            for i, name in enumerate(names):
+                self._send_param(name, i, addr)
+            return
+        if kind == "PARAM_REQUEST_READ":
+            if msg.param_index >= 0:
+                if msg.param_index < len(names):
+                    self._send_param(names[msg.param_index], msg.param_index, addr)
+                return
+            name = _param_name(msg.param_id)
+            if name in BY_NAME:
+                self._send_param(name, names.index(name), addr)
+            return
+        name = _param_name(msg.param_id)               # PARAM_SET
+        if name not in BY_NAME:
+            return                                      # the spec: unknown names are ignored
+        ok, reason = self.params.set(name, float(msg.param_value))
+        if not ok:
+            log.warning("PARAM_SET refused: %s", reason)
+            self.link.send([self.mav.statustext_encode(mavlink.MAV_SEVERITY_WARNING,
+                                                       f"sim: {reason}"[:50].encode())], addr)
+        self._send_param(name, names.index(name), addr)   # always answer with the value in force
+
+    def _send_param(self, name: str, index: int, addr) -> None:
+        self.link.send([self.mav.param_value_encode(
+            name.encode(), self.params.get(name), mavlink.MAV_PARAM_TYPE_REAL32,
+            len(self.params.names()), index)], addr)
+
+    def _on_command(self, msg, addr) -> None:
+        cmd = msg.command
+        if cmd == mavlink.MAV_CMD_INJECT_FAILURE:
+            result = self._inject_failure(msg.param1, msg.param2, msg.param3)
+        elif cmd == MAV_CMD_SIM_PLACE:
+            result = self._place(msg)
+        else:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        self.link.send([self.mav.command_ack_encode(
+            cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())], addr)
+
+    def _inject_failure(self, unit, kind, instance) -> int:
+        if not all(math.isfinite(v) for v in (unit, kind, instance)):
+            return mavlink.MAV_RESULT_DENIED
+        unit, kind, instance = int(unit), int(kind), int(instance)
+        ok_types = {mavlink.FAILURE_TYPE_OK: None, mavlink.FAILURE_TYPE_OFF: "off",
+                    mavlink.FAILURE_TYPE_STUCK: "stuck", mavlink.FAILURE_TYPE_GARBAGE: "noise",
+                    mavlink.FAILURE_TYPE_WRONG: "zero"}
+        if kind not in ok_types:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if unit == mavlink.FAILURE_UNIT_SYSTEM_MOTOR:
+            if kind not in (mavlink.FAILURE_TYPE_OK, mavlink.FAILURE_TYPE_OFF):
+                return mavlink.MAV_RESULT_UNSUPPORTED
+            motors = range(4) if instance == 0 else [instance - 1]
+            if any(j not in range(4) for j in motors):
+                return mavlink.MAV_RESULT_DENIED
+            for j in motors:
+                self.plant.set_motor_health(j, 1.0 if kind == mavlink.FAILURE_TYPE_OK else 0.0)
+                self.params.values[f"SIM_MOT{j + 1}_EFF"] = self.plant.motor_health(j)
+            self.plant.log_event(f"motor {instance or 'all'} "
+                                 f"{'restored' if kind == 0 else 'failed'}")
+            return mavlink.MAV_RESULT_ACCEPTED
+        sensors = {mavlink.FAILURE_UNIT_SENSOR_ACCEL: "accel",
+                   mavlink.FAILURE_UNIT_SENSOR_GYRO: "gyro",
+                   mavlink.FAILURE_UNIT_SENSOR_MAG: "mag",
+                   mavlink.FAILURE_UNIT_SENSOR_BARO: "baro",
+                   mavlink.FAILURE_UNIT_SENSOR_GPS: "gps"}
+        if unit not in sensors:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        self.plant.sensors.set_failure(sensors[unit], ok_types[kind])
+        self.plant.log_event(f"{sensors[unit]} failure: {ok_types[kind] or 'cleared'}")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _place(self, msg) -> int:
+        """MAV_CMD_USER_1: place the vehicle at (N, E, D) m with E123 (roll, pitch, yaw) deg,
+        airborne at the hover trim when param7 = 1."""
+        from .model.frames import dcm_br_from_e123, quat_from_dcm
+        from .plant import InitialState
+        values = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                  msg.param7]
+        if not all(math.isfinite(v) for v in values) or abs(msg.param3) > 1e4:
+            return mavlink.MAV_RESULT_DENIED
+        R_ib = dcm_br_from_e123(*(math.radians(a) for a in values[3:6])).T
+        self.plant.reset(InitialState(p_ned=tuple(values[0:3]), q_ned_b=tuple(quat_from_dcm(R_ib)),
+                                      airborne=values[6] >= 0.5, soc=float(self.plant.x[17])))
+        self.plant.log_event(f"vehicle placed at {values[0:3]} m, attitude {values[3:6]} deg")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    # --- loop ------------------------------------------------------------------------------
+    def _poll(self, timeout_s: float) -> None:
+        if self.link.wait(timeout_s):
+            for msg, addr in self.link.receive():
+                self._handle(msg, addr)
+
+    def _apply_and_advance(self) -> None:
+        plant = self.plant
+        plant.set_commands(self.controls, self.armed)
+        self.u_cmd[:] = plant.u_V
+        if self.truth is not None and plant.frame_index % plant.log_every == 0:
+            self.truth.append(plant, self.u_cmd)
+        plant.advance()
+
+    def run(self) -> str:
+        """Run until stopped or ``duration_s``; returns why it stopped."""
+        try:
+            if self.cfg.lockstep:
+                return self._run_lockstep()
+            return self._run_realtime()
+        finally:
+            if self.truth is not None:
+                self.truth.close()
+            self.link.close()
+
+    def _run_lockstep(self) -> str:
+        plant = self.plant
+        speed = self.cfg.speed
+        wall0 = time.monotonic()
+        t0 = plant.time_s
+        while self.running:
+            if plant.time_s >= self.cfg.duration_s:
+                return "duration reached"
+            self._frame_bytes = self._encode_frame()
+            sent_at = -math.inf
+            while self.running and self.answered_us != plant.time_us:
+                now = time.monotonic()
+                if self.peer is not None and now - sent_at >= self.cfg.resend_timeout_s:
+                    if sent_at > -math.inf:
+                        self.resends += 1
+                    self.link.send_bytes(self._frame_bytes, self.peer)
+                    sent_at = now
+                self._poll(self.cfg.resend_timeout_s if self.peer is not None else 0.1)
+            if not self.running:
+                break
+            self._apply_and_advance()
+            if speed > 0:
+                lag = (plant.time_s - t0) / speed - (time.monotonic() - wall0)
+                if lag > 0:
+                    self._poll_until(time.monotonic() + lag)
+        return "stopped"
+
+    def _poll_until(self, deadline: float) -> None:
+        while self.running:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            self._poll(remaining)
+
+    def _run_realtime(self) -> str:
+        plant = self.plant
+        speed = self.cfg.speed or 1.0
+        wall0 = time.monotonic()
+        t0 = plant.time_s
+        while self.running:
+            if plant.time_s >= self.cfg.duration_s:
+                return "duration reached"
+            self._frame_bytes = self._encode_frame()
+            if self.peer is not None:
+                self.link.send_bytes(self._frame_bytes, self.peer)
+            deadline = wall0 + (plant.time_s + plant.frame_us * 1e-6 - t0) / speed
+            self._poll_until(deadline)
+            if time.monotonic() - self.last_actuator_wall > self.cfg.actuator_timeout_s:
+                self.controls = [0.0] * 4         # autopilot silent: the ESCs stop driving
+            behind = time.monotonic() - deadline
+            if behind > 0.5:                      # cannot keep up: re-anchor, don't sprint
+                wall0 += behind
+            self._apply_and_advance()
+        return "stopped"
+
+
+def _param_name(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.rstrip("\x00")
+
+
+def _clip16(v: float) -> int:
+    if not math.isfinite(v):
+        return 0
+    return int(max(-32768, min(32767, round(v))))
+
+
+def install_signal_handlers(server: PlantServer) -> None:
+    signal.signal(signal.SIGTERM, server.stop)
+    signal.signal(signal.SIGINT, server.stop)
