@@ -1,7 +1,8 @@
 """The plant process: the plant on a UDP port, speaking HIL MAVLink to the autopilot.
 
-Per frame the plant sends one datagram holding RAW_RPM × 4, ODOMETRY (full
-precision truth), HIL_GPS when due, HIL_STATE_QUATERNION (50 Hz),
+Per frame the plant sends one datagram holding RAW_RPM × 4 (the rotor speed
+sensor), ESC_TELEMETRY_1_TO_4 (the ESCs' exact rotor speeds, voltages and
+currents), ODOMETRY (full-precision truth), HIL_GPS when due, HIL_STATE_QUATERNION (50 Hz),
 BATTERY_STATUS (10 Hz), HEARTBEAT (1 Hz) and, last, HIL_SENSOR, which
 closes the frame.  The autopilot answers with HIL_ACTUATOR_CONTROLS whose
 ``time_usec`` is the frame's.
@@ -107,6 +108,17 @@ class PlantServer:
             for j in range(4):
                 out.append(mav.raw_rpm_encode(j, float(frame.rotor_speed_rad_s[j]) * 30.0
                                               / math.pi))
+        # The ESCs' exact state (rpm to 1 rpm, motor voltage and current): the truth
+        # estimator's rotor speeds, as ODOMETRY is its state; RAW_RPM is the noisy sensor.
+        aux = plant.model.aux
+        out.append(mav.esc_telemetry_1_to_4_encode(
+            [0] * 4,
+            [min(int(round(aux[dyn.AUX_VMOTOR + j] * 100)), UINT16_MAX) for j in range(4)],
+            [min(max(int(round(aux[dyn.AUX_CURRENT + j] * 100)), 0), UINT16_MAX)
+             for j in range(4)],
+            [0] * 4,
+            [min(int(round(x[dyn.X_OMEGA + j] * 30.0 / math.pi)), UINT16_MAX) for j in range(4)],
+            [plant.frame_index & 0xFFFF] * 4))
         q = x[dyn.X_Q:dyn.X_Q + 4]
         R = dyn.dcm_from_quat(q[0], q[1], q[2], q[3])
         v_b = R.T @ x[dyn.X_V:dyn.X_V + 3]

@@ -1,0 +1,261 @@
+"""The autopilot process: flies the plant over its HIL link, on the plant's clock.
+
+One control step per HIL_SENSOR frame::
+
+    frame (RAW_RPM, ODOMETRY, HIL_GPS, BATTERY_STATUS, ..., HIL_SENSOR)
+      ──▶ estimator (EKF on the sensors, or the plant's truth)
+      ──▶ flight logic (phase, reference frame, working point)  ──▶ Setpoint
+      ──▶ LQR (u = clip(u0 − K(x − x0), 0, V_bus))
+      ──▶ HIL_ACTUATOR_CONTROLS(time_usec = the frame's, controls = u / V_bus)
+
+Time is the frame's ``time_usec``, never the wall clock: in lockstep every
+frame is answered (a resent frame, recognised by its ``time_usec``, gets the
+same answer again), so the plant never stalls.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import all as mavlink
+
+from .control import LqrController
+from .flight import FlightLogic, FlightParams, Phase, VehicleState
+from .mavlink_io import MavSocket
+
+log = logging.getLogger(__name__)
+
+PLANT_PORT = 4560
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+LOCKSTEP = 1
+RPM_TO_RAD_S = math.pi / 30.0
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    instance: int = 0
+    plant_host: str = "127.0.0.1"
+    plant_port: int = PLANT_PORT
+    estimator: str = "ekf"            # "ekf" on the sensors, or "truth" (the paper's assumption)
+    start_airborne: bool = False      # armed at start, holding where it finds itself
+    auto_takeoff_alt_m: float | None = None   # arm and take off when ready (no GCS needed)
+    hold_heading_deg: float | None = None     # airborne start: heading to hold (None: current)
+    v_bus_nominal: float = 12.6
+
+
+class TruthSource:
+    """The plant's full-precision truth (ODOMETRY each frame), as the paper assumes."""
+
+    def __init__(self):
+        self.p = None
+        self.v = np.zeros(3)
+        self.q = np.array([1.0, 0.0, 0.0, 0.0])
+        self.w = np.zeros(3)
+
+    def on_odometry(self, m) -> None:
+        q = np.array(m.q, dtype=float)
+        vals = (m.x, m.y, m.z, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed)
+        if not (np.all(np.isfinite(q)) and all(math.isfinite(v) for v in vals)):
+            return
+        q /= np.linalg.norm(q)
+        q0, q1, q2, q3 = q
+        R = np.array([
+            [q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)],
+            [2 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3, 2 * (q2 * q3 - q0 * q1)],
+            [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3]])
+        self.p = np.array([m.x, m.y, m.z])
+        self.v = R @ np.array([m.vx, m.vy, m.vz])        # ODOMETRY velocity is body FRD
+        self.q = q
+        self.w = np.array([m.rollspeed, m.pitchspeed, m.yawspeed])
+
+    def ready(self) -> bool:
+        return self.p is not None
+
+    def health_reasons(self) -> list[str]:
+        return [] if self.ready() else ["no truth from the plant yet"]
+
+
+class EkfSource:
+    """The estimator on the simulated sensors (autopilot.estimator)."""
+
+    def __init__(self):
+        from .estimator import Estimator
+        self.est = Estimator()
+
+    def on_gps(self, m) -> None:
+        self.est.update_gps(m.time_usec * 1e-6, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3,
+                            np.array([m.vn, m.ve, m.vd]) * 0.01, m.fix_type,
+                            m.satellites_visible, eph_m=m.eph * 0.01, epv_m=m.epv * 0.01)
+
+    def on_sensor(self, m) -> None:
+        f = m.fields_updated
+        mag = np.array([m.xmag, m.ymag, m.zmag]) if f & 0x1C0 else None
+        baro = m.pressure_alt if f & 0x800 else None
+        self.est.update_imu(m.time_usec * 1e-6, np.array([m.xacc, m.yacc, m.zacc]),
+                            np.array([m.xgyro, m.ygyro, m.zgyro]), mag, baro)
+
+    def ready(self) -> bool:
+        return bool(self.est.health().converged)
+
+    def health_reasons(self) -> list[str]:
+        return list(self.est.health().reasons)
+
+
+class Autopilot:
+    """The flight controller on its HIL link."""
+
+    def __init__(self, cfg: AutopilotConfig, schedule, flight_params: FlightParams = FlightParams()):
+        self.cfg = cfg
+        self.system_id = 1 + cfg.instance
+        self.hil = MavSocket("127.0.0.1", 0, self.system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
+        self.plant_addr = (cfg.plant_host, cfg.plant_port + cfg.instance)
+        self.controller = LqrController(schedule)
+        self.flight = FlightLogic(flight_params)
+        self.source = TruthSource() if cfg.estimator == "truth" else EkfSource()
+        self.truth = self.source if cfg.estimator == "truth" else TruthSource()
+        self.use_truth = cfg.estimator == "truth"
+        self.omega = np.zeros(4)
+        self.v_bus = cfg.v_bus_nominal
+        self.last_frame_us = -1
+        self.last_answer = b""
+        self.frames = 0
+        self.duplicates = 0
+        self.rejected = 0
+        self.running = True
+        self.u = np.zeros(4)
+        self.state: VehicleState | None = None
+        self.frame_hooks = []             # callables(autopilot) run after each control step
+
+    def stop(self, *_args) -> None:
+        self.running = False
+
+    # --- frame handling ------------------------------------------------------------------
+    def handle(self, msgs, addr) -> None:
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "RAW_RPM":
+                # the rotor speed sensor (noisy, MODEL.md §9): the EKF mode's rotor speeds
+                if (not self.use_truth and 0 <= m.index < 4
+                        and math.isfinite(m.frequency)):
+                    self.omega[m.index] = max(m.frequency, 0.0) * RPM_TO_RAD_S
+            elif kind == "ESC_TELEMETRY_1_TO_4":
+                # the ESCs' exact rotor speeds: the truth mode's, as the paper assumes
+                if self.use_truth:
+                    for j in range(4):
+                        self.omega[j] = m.rpm[j] * RPM_TO_RAD_S
+            elif kind == "ODOMETRY":
+                self.truth.on_odometry(m)
+            elif kind == "HIL_GPS":
+                if isinstance(self.source, EkfSource):
+                    self.source.on_gps(m)
+            elif kind == "BATTERY_STATUS":
+                v = m.voltages[0]
+                if 0 < v < 65535:
+                    self.v_bus = v * 1e-3
+            elif kind == "HIL_SENSOR":
+                self.on_frame(m)
+
+    def on_frame(self, m) -> None:
+        t_us = m.time_usec
+        if t_us <= self.last_frame_us:
+            # A resent frame (our answer was lost): the same answer again, no new step.
+            self.duplicates += 1
+            if t_us == self.last_frame_us:
+                self.hil.sendto(self.last_answer, self.plant_addr)
+            return
+        dt = (t_us - self.last_frame_us) * 1e-6 if self.last_frame_us >= 0 else 0.004
+        self.last_frame_us = t_us
+        self.frames += 1
+        if isinstance(self.source, EkfSource):
+            self.source.on_sensor(m)
+        u = self.control_step(t_us * 1e-6, dt)
+        self.send_actuators(t_us, u)
+        for hook in self.frame_hooks:
+            hook(self)
+
+    def current_state(self, t_s: float) -> VehicleState | None:
+        src = self.source
+        if isinstance(src, TruthSource):
+            if not src.ready():
+                return None
+            return VehicleState(t_s, src.p, src.v, src.q, src.w, self.omega.copy())
+        st = src.est.state()
+        return VehicleState(t_s, np.asarray(st.p_ned), np.asarray(st.v_ned),
+                            np.asarray(st.q_ned_b), np.asarray(st.w_b), self.omega.copy())
+
+    def control_step(self, t_s: float, dt: float) -> np.ndarray:
+        state = self.current_state(t_s)
+        self.state = state
+        if state is None or not np.all(np.isfinite(state.sim_vector())):
+            self.u = np.zeros(4)
+            return self.u
+        if self.frames_ready_actions(state):
+            pass
+        sp = self.flight.update(state, dt)
+        if sp is None:
+            self.controller.reset()
+            self.u = np.zeros(4)
+        else:
+            self.u = self.controller.command(sp, state.sim_vector(), self.v_bus, dt)
+        return self.u
+
+    def frames_ready_actions(self, state: VehicleState) -> bool:
+        """Start-up actions that wait for a valid estimate (airborne start, auto takeoff)."""
+        cfg = self.cfg
+        if self.flight.phase is not Phase.DISARMED or getattr(self, "_started", False):
+            return False
+        if not self.source.ready():
+            return False
+        self._started = True
+        if cfg.start_airborne:
+            heading = None if cfg.hold_heading_deg is None else math.radians(cfg.hold_heading_deg)
+            self.flight.hold(state, heading)
+            log.info("airborne start: holding position %s", np.round(state.p_ned, 3))
+            return True
+        if cfg.auto_takeoff_alt_m is not None:
+            self.flight.takeoff(state, cfg.auto_takeoff_alt_m)
+            return True
+        return False
+
+    def send_actuators(self, t_us: int, u: np.ndarray) -> None:
+        v_bus = max(self.v_bus, 1.0)
+        controls = [float(min(max(uj / v_bus, 0.0), 1.0)) for uj in u] + [0.0] * 12
+        mode = ARMED if self.flight.armed else 0
+        msg = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP)
+        self.last_answer = self.hil.send(msg, self.plant_addr)
+
+    # --- loop ------------------------------------------------------------------------------
+    def say_hello(self) -> None:
+        self.hil.send(self.hil.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0,
+            mavlink.MAV_STATE_STANDBY), self.plant_addr)
+
+    def run(self, extra_sockets=(), on_idle=None) -> None:
+        """Serve the HIL link (and any extra sockets with their handlers) until stopped."""
+        hello_at = -math.inf
+        socks = [self.hil] + [s for s, _ in extra_sockets]
+        handlers = {self.hil.fileno(): self.handle}
+        handlers.update({s.fileno(): h for s, h in extra_sockets})
+        by_fd = {s.fileno(): s for s in socks}
+        while self.running:
+            now = time.monotonic()
+            if now - hello_at > 1.0:      # announce ourselves until frames flow
+                if self.frames == 0 or now - self._last_frame_wall > 1.0:
+                    self.say_hello()
+                hello_at = now
+            readable, _, _ = select.select(socks, [], [], 0.1)
+            for s in readable:
+                for msgs, addr in by_fd[s.fileno()].datagrams_pending():
+                    handlers[s.fileno()](msgs, addr)
+                if s is self.hil:
+                    self._last_frame_wall = time.monotonic()
+            if on_idle is not None:
+                on_idle()
+        self.hil.close()
+
+    _last_frame_wall = -math.inf

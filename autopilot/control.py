@@ -1,0 +1,130 @@
+"""The lower level of the paper's controller: LQR about a working point, run every frame.
+
+The upper level (:mod:`autopilot.flight`) hands over a :class:`Setpoint`:
+the reference frame's orientation R_ir and rate, a working point (speed
+along h, climb rate) and reference position/velocity.  This layer::
+
+    estimate ──▶ x_c = [E123 of b vs r, ω_{b/r}, Ω, p^h, v^h]      (linearize.py)
+             ──▶ mode feedback vector (position/velocity relative to the references)
+             ──▶ u = clip(u0 − K (x − x0), 0, V_bus)                 (schedule.py gains)
+
+Integral action (z in operator mode, the velocity channels in automatic
+mode) uses conditional integration as anti-windup: an integrator is frozen
+while any motor voltage is saturated.  A change of mode initialises the new
+mode's integrators so the motor command does not jump (bumpless transfer);
+a change of working point moves the interpolated gains continuously.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .linearize import C_P, C_V, controller_state_from_sim
+from .lqr import layout
+from .schedule import ModeGains, Schedule
+
+MODES = ("hover", "operator", "automatic")
+
+
+@dataclass
+class Setpoint:
+    """What the upper level asks of the LQR this frame (all NED unless named _h)."""
+    mode: str = "hover"
+    R_ir: np.ndarray = field(default_factory=lambda: np.eye(3))
+    w_ri_r: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    speed_m_s: float = 0.0              # working point: speed along h
+    climb_m_s: float = 0.0              # working point: climb rate, positive up
+    p_ref_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    v_ref_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+class LqrController:
+    """Gain-scheduled LQR with integrators, anti-windup and bumpless mode transfer."""
+
+    def __init__(self, schedule: Schedule, integrator_limit: float = 5.0):
+        self.schedule = schedule
+        self.integrator_limit = integrator_limit
+        self.mode: str | None = None
+        self.integrators = np.zeros(0)
+        self.u_last = None
+        self.saturated = False
+        self._gains_key = None
+        self._gains: ModeGains | None = None
+
+    def reset(self) -> None:
+        self.mode = None
+        self.integrators = np.zeros(0)
+        self.u_last = None
+
+    def gains(self, sp: Setpoint) -> ModeGains:
+        key = (sp.mode, sp.speed_m_s, sp.climb_m_s)
+        if key != self._gains_key:
+            self._gains = self.schedule.gains(sp.mode, sp.speed_m_s, sp.climb_m_s)
+            self._gains_key = key
+        return self._gains
+
+    def feedback(self, sp: Setpoint, x_sim: np.ndarray, gains: ModeGains) -> np.ndarray:
+        """The mode's feedback vector without integrators, references applied."""
+        xc = controller_state_from_sim(x_sim, sp.R_ir, sp.w_ri_r)
+        R_hi = _heading_dcm(sp.R_ir).T
+        p_err = R_hi @ (x_sim[0:3] - sp.p_ref_ned)
+        v_err = R_hi @ (x_sim[3:6] - sp.v_ref_ned)
+        # x0 holds the trim velocity of the working point: feed v - v_ref + v_trim.
+        v_trim = np.array([gains.speed_m_s, 0.0, -gains.climb_m_s])
+        xc[C_P:C_P + 3] = p_err
+        xc[C_V:C_V + 3] = v_err + v_trim
+        lay = layout(sp.mode)
+        return xc[list(lay.plant_states)], p_err, v_err
+
+    def command(self, sp: Setpoint, x_sim: np.ndarray, v_bus: float, dt: float) -> np.ndarray:
+        """Motor voltages for this frame; integrates with step ``dt`` (s)."""
+        gains = self.gains(sp)
+        lay = layout(sp.mode)
+        xp, p_err, v_err = self.feedback(sp, x_sim, gains)
+        ni = len(lay.integrated)
+        if sp.mode != self.mode:
+            self.integrators = self._bumpless(gains, xp, ni)
+            self.mode = sp.mode
+        x = np.concatenate([xp, self.integrators])
+        u_raw = gains.u0 - gains.K @ (x - gains.x0)
+        u = np.clip(u_raw, 0.0, v_bus)
+        self.saturated = bool(np.any(u != u_raw))
+        if ni and not self.saturated:
+            errs = []
+            for k in lay.integrated:
+                errs.append(p_err[2] if k == C_P + 2 else v_err[k - C_V])
+            self.integrators = np.clip(self.integrators + dt * np.array(errs),
+                                       -self.integrator_limit, self.integrator_limit)
+        self.u_last = u
+        return u
+
+    def _bumpless(self, gains: ModeGains, xp: np.ndarray, ni: int) -> np.ndarray:
+        """Integrator values that make the new mode's command equal the last one."""
+        if ni == 0:
+            return np.zeros(0)
+        if self.u_last is None:
+            return np.zeros(ni)
+        n = len(xp)
+        K_p, K_i = gains.K[:, :n], gains.K[:, n:]
+        target = gains.u0 - K_p @ (xp - gains.x0[:n]) - self.u_last
+        xi, *_ = np.linalg.lstsq(K_i, target, rcond=None)
+        return np.clip(xi, -self.integrator_limit, self.integrator_limit)
+
+
+def yaw_frame(psi: float) -> np.ndarray:
+    """R_ir of a level reference frame with heading ψ (rad): R3(ψ)ᵀ."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def heading(R_ir: np.ndarray) -> float:
+    """ψ_ri of a reference frame (MODEL.md §1)."""
+    return math.atan2(R_ir[1, 0], R_ir[0, 0])
+
+
+def _heading_dcm(R_ir: np.ndarray) -> np.ndarray:
+    """R_ih, the yaw-only part of r."""
+    return yaw_frame(heading(R_ir))

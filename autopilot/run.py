@@ -1,0 +1,59 @@
+"""``quadsitl autopilot``: run the flight controller process."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+
+log = logging.getLogger(__name__)
+
+
+def add_autopilot_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="instance N: system id 1+N, ports offset by N")
+    p.add_argument("--plant-port", type=int, default=4560, help="plant HIL port before the offset")
+    p.add_argument("--estimator", choices=("ekf", "truth"), default="ekf",
+                   help="fly on the simulated sensors (ekf) or on the plant's truth, as the "
+                        "paper assumes (truth)")
+    p.add_argument("--design-vehicle", metavar="FILE",
+                   help="vehicle file the controller is designed on (default: the paper's); "
+                        "may differ from the plant's to fly a mismatched model")
+    p.add_argument("--design-variant", choices=("extended", "no_gyro", "simple_thrust"),
+                   help="model variant the controller is designed on")
+    p.add_argument("--start-airborne", action="store_true",
+                   help="start armed and hold the position found (for --initial-state runs)")
+    p.add_argument("--hold-heading", type=float, default=None, metavar="DEG",
+                   help="with --start-airborne: heading of the reference frame to hold "
+                        "(default: the heading found)")
+    p.add_argument("--takeoff", type=float, default=None, metavar="ALT",
+                   help="arm and take off to ALT metres as soon as the estimate is ready")
+
+
+def build_autopilot(args: argparse.Namespace):
+    from .app import Autopilot, AutopilotConfig
+    from .schedule import design_schedule
+    schedule = design_schedule(args.design_vehicle, variant=args.design_variant)
+    cfg = AutopilotConfig(instance=args.instance, plant_port=args.plant_port,
+                          estimator=args.estimator, start_airborne=args.start_airborne,
+                          auto_takeoff_alt_m=args.takeoff, hold_heading_deg=args.hold_heading)
+    return Autopilot(cfg, schedule)
+
+
+def _cmd_autopilot(args: argparse.Namespace) -> int:
+    ap = build_autopilot(args)
+    signal.signal(signal.SIGTERM, ap.stop)
+    signal.signal(signal.SIGINT, ap.stop)
+    log.info("autopilot system %d, estimator %s, plant at %s:%d", ap.system_id,
+             args.estimator, *ap.plant_addr)
+    ap.run()
+    log.info("autopilot stopped after %d frames (%d duplicates)", ap.frames, ap.duplicates)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("autopilot", help="run the flight controller process",
+                       description="Fly the plant over its HIL link with the paper's LQR, on "
+                                   "the plant's simulated clock.")
+    add_autopilot_arguments(p)
+    p.set_defaults(func=_cmd_autopilot)
