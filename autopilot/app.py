@@ -175,7 +175,7 @@ class Autopilot:
             self.source.on_sensor(m)
         u = self.control_step(t_us * 1e-6, dt)
         self.send_actuators(t_us, u)
-        for hook in self.frame_hooks:
+        for hook in list(self.frame_hooks):
             hook(self)
 
     def current_state(self, t_s: float) -> VehicleState | None:

@@ -26,6 +26,8 @@ def add_autopilot_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hold-heading", type=float, default=None, metavar="DEG",
                    help="with --start-airborne: heading of the reference frame to hold "
                         "(default: the heading found)")
+    p.add_argument("--ready-file", metavar="PATH",
+                   help="touch PATH once frames flow and the estimate is ready (launchers)")
     p.add_argument("--takeoff", type=float, default=None, metavar="ALT",
                    help="arm and take off to ALT metres as soon as the estimate is ready")
 
@@ -37,7 +39,17 @@ def build_autopilot(args: argparse.Namespace):
     cfg = AutopilotConfig(instance=args.instance, plant_port=args.plant_port,
                           estimator=args.estimator, start_airborne=args.start_airborne,
                           auto_takeoff_alt_m=args.takeoff, hold_heading_deg=args.hold_heading)
-    return Autopilot(cfg, schedule)
+    ap = Autopilot(cfg, schedule)
+    if args.ready_file:
+        from pathlib import Path
+        ready = Path(args.ready_file)
+
+        def announce(autopilot):
+            if autopilot.source.ready():
+                ready.touch()
+                autopilot.frame_hooks.remove(announce)
+        ap.frame_hooks.append(announce)
+    return ap
 
 
 def _cmd_autopilot(args: argparse.Namespace) -> int:
