@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
+from .commander import Commander
 from .control import LqrController
 from .flight import FlightLogic, FlightParams, Phase, VehicleState
 from .mavlink_io import MavSocket
@@ -130,6 +131,8 @@ class Autopilot:
         self.u = np.zeros(4)
         self.state: VehicleState | None = None
         self.frame_hooks = []             # callables(autopilot) run after each control step
+        self._truth_home = None
+        self.commander = Commander(self)
 
     def stop(self, *_args) -> None:
         self.running = False
@@ -153,6 +156,13 @@ class Autopilot:
             elif kind == "HIL_GPS":
                 if isinstance(self.source, EkfSource):
                     self.source.on_gps(m)
+            elif kind == "HIL_STATE_QUATERNION":
+                if self._truth_home is None and self.truth.ready():
+                    p = self.truth.p
+                    lat0 = m.lat * 1e-7 - math.degrees(p[0] / 6378137.0)
+                    lon0 = m.lon * 1e-7 - math.degrees(
+                        p[1] / (6378137.0 * math.cos(math.radians(lat0))))
+                    self._truth_home = (lat0, lon0, m.alt * 1e-3 + p[2])
             elif kind == "BATTERY_STATUS":
                 v = m.voltages[0]
                 if 0 < v < 65535:
@@ -175,8 +185,15 @@ class Autopilot:
             self.source.on_sensor(m)
         u = self.control_step(t_us * 1e-6, dt)
         self.send_actuators(t_us, u)
+        self.commander.update()
         for hook in list(self.frame_hooks):
             hook(self)
+
+    def home(self):
+        """(lat_deg, lon_deg, alt_msl_m) of the NED origin, once known."""
+        if isinstance(self.source, EkfSource):
+            return self.source.est.state().home
+        return self._truth_home
 
     def current_state(self, t_s: float) -> VehicleState | None:
         src = self.source
