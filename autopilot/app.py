@@ -20,12 +20,14 @@ import math
 import select
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
 from .commander import Commander
 from .control import LqrController
+from .control_log import ControlLog
 from .flight import FlightLogic, FlightParams, Phase, VehicleState
 from .mavlink_io import MavSocket
 
@@ -46,6 +48,7 @@ class AutopilotConfig:
     start_airborne: bool = False      # armed at start, holding where it finds itself
     auto_takeoff_alt_m: float | None = None   # arm and take off when ready (no GCS needed)
     hold_heading_deg: float | None = None     # airborne start: heading to hold (None: current)
+    run_dir: Path | None = None               # control log (and the MAVLink face's tlog)
     v_bus_nominal: float = 12.6
 
 
@@ -132,7 +135,9 @@ class Autopilot:
         self.state: VehicleState | None = None
         self.frame_hooks = []             # callables(autopilot) run after each control step
         self._truth_home = None
+        self._started = False
         self.commander = Commander(self)
+        self.log = ControlLog(cfg.run_dir / "control.npy") if cfg.run_dir else None
 
     def stop(self, *_args) -> None:
         self.running = False
@@ -208,36 +213,34 @@ class Autopilot:
     def control_step(self, t_s: float, dt: float) -> np.ndarray:
         state = self.current_state(t_s)
         self.state = state
+        sp = None
         if state is None or not np.all(np.isfinite(state.sim_vector())):
             self.u = np.zeros(4)
-            return self.u
-        if self.frames_ready_actions(state):
-            pass
-        sp = self.flight.update(state, dt)
-        if sp is None:
-            self.controller.reset()
-            self.u = np.zeros(4)
         else:
-            self.u = self.controller.command(sp, state.sim_vector(), self.v_bus, dt)
+            self.startup_actions(state)
+            sp = self.flight.update(state, dt)
+            if sp is None:
+                self.controller.reset()
+                self.u = np.zeros(4)
+            else:
+                self.u = self.controller.command(sp, state.sim_vector(), self.v_bus, dt)
+        if self.log is not None:
+            self.log.append(t_s, state, sp, self.u, self.v_bus, self.controller.saturated,
+                            self.flight.armed)
         return self.u
 
-    def frames_ready_actions(self, state: VehicleState) -> bool:
+    def startup_actions(self, state: VehicleState) -> None:
         """Start-up actions that wait for a valid estimate (airborne start, auto takeoff)."""
         cfg = self.cfg
-        if self.flight.phase is not Phase.DISARMED or getattr(self, "_started", False):
-            return False
-        if not self.source.ready():
-            return False
+        if self._started or self.flight.phase is not Phase.DISARMED or not self.source.ready():
+            return
         self._started = True
         if cfg.start_airborne:
             heading = None if cfg.hold_heading_deg is None else math.radians(cfg.hold_heading_deg)
             self.flight.hold(state, heading)
             log.info("airborne start: holding position %s", np.round(state.p_ned, 3))
-            return True
-        if cfg.auto_takeoff_alt_m is not None:
+        elif cfg.auto_takeoff_alt_m is not None:
             self.flight.takeoff(state, cfg.auto_takeoff_alt_m)
-            return True
-        return False
 
     def send_actuators(self, t_us: int, u: np.ndarray) -> None:
         v_bus = max(self.v_bus, 1.0)
@@ -274,5 +277,7 @@ class Autopilot:
             if on_idle is not None:
                 on_idle()
         self.hil.close()
+        if self.log is not None:
+            self.log.close()
 
     _last_frame_wall = -math.inf

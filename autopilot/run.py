@@ -26,6 +26,8 @@ def add_autopilot_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hold-heading", type=float, default=None, metavar="DEG",
                    help="with --start-airborne: heading of the reference frame to hold "
                         "(default: the heading found)")
+    p.add_argument("--run-dir", metavar="DIR",
+                   help="write the control log (control.npy) and link logs here")
     p.add_argument("--ready-file", metavar="PATH",
                    help="touch PATH once frames flow and the estimate is ready (launchers)")
     p.add_argument("--takeoff", type=float, default=None, metavar="ALT",
@@ -33,15 +35,17 @@ def add_autopilot_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def build_autopilot(args: argparse.Namespace):
+    from pathlib import Path
+
     from .app import Autopilot, AutopilotConfig
     from .schedule import design_schedule
     schedule = design_schedule(args.design_vehicle, variant=args.design_variant)
     cfg = AutopilotConfig(instance=args.instance, plant_port=args.plant_port,
                           estimator=args.estimator, start_airborne=args.start_airborne,
-                          auto_takeoff_alt_m=args.takeoff, hold_heading_deg=args.hold_heading)
+                          auto_takeoff_alt_m=args.takeoff, hold_heading_deg=args.hold_heading,
+                          run_dir=Path(args.run_dir) if args.run_dir else None)
     ap = Autopilot(cfg, schedule)
     if args.ready_file:
-        from pathlib import Path
         ready = Path(args.ready_file)
 
         def announce(autopilot):

@@ -82,7 +82,8 @@ def vehicle_commands(args: argparse.Namespace, instance: int, run_dir: Path) -> 
     if args.duration is not None:
         plant += ["--duration", str(args.duration)]
     autopilot = [py, "-m", "autopilot", "--instance", str(instance),
-                 "--estimator", args.estimator, "--ready-file", str(run_dir / "ready-autopilot")]
+                 "--estimator", args.estimator, "--run-dir", str(run_dir),
+                 "--ready-file", str(run_dir / "ready-autopilot")]
     if args.design_vehicle or args.vehicle:
         autopilot += ["--design-vehicle", args.design_vehicle or args.vehicle]
     if args.initial_state:

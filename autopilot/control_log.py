@@ -1,0 +1,90 @@
+"""The autopilot's own log: estimate, references and commands per control frame.
+
+``RUN_DIR/control.npy`` is an NPY structured array (float64 columns, like the
+plant's truth log), written in blocks; ``numpy.load`` reads it in one call.
+Columns: t_s, estimate (p_*, v_*, q0..q3, w_*), rotor speeds, references
+(p_ref_*, v_ref_*, the reference frame heading and tilt, working point),
+commanded voltages u1..u4, bus voltage, saturation flag, mode code.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from .control import heading
+
+MODE_CODES = {"hover": 0, "operator": 1, "automatic": 2}
+COLUMNS = (["t_s"] + [f"p_{a}_m" for a in "ned"] + [f"v_{a}_m_s" for a in "ned"]
+           + [f"q{k}" for k in range(4)] + [f"w_{a}_rad_s" for a in "xyz"]
+           + [f"omega{j}_rad_s" for j in range(1, 5)]
+           + [f"p_ref_{a}_m" for a in "ned"] + [f"v_ref_{a}_m_s" for a in "ned"]
+           + ["ref_heading_rad", "ref_roll_rad", "ref_pitch_rad", "wp_speed_m_s",
+              "wp_climb_m_s"]
+           + [f"u{j}_V" for j in range(1, 5)] + ["v_bus_V", "saturated", "mode", "armed"])
+DTYPE = np.dtype([(c, "<f8") for c in COLUMNS])
+_HEADER = 4096
+_BLOCK = 512
+
+
+class ControlLog:
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.file = open(self.path, "wb")
+        self.rows = 0
+        self.buf = np.full((_BLOCK, len(COLUMNS)), np.nan)
+        self.fill = 0
+        self._header()
+
+    def _header(self) -> None:
+        text = "{'descr': %r, 'fortran_order': False, 'shape': (%d,), }" % (DTYPE.descr,
+                                                                            self.rows)
+        room = _HEADER - 10
+        self.file.seek(0)
+        self.file.write(b"\x93NUMPY\x01\x00" + struct.pack("<H", room)
+                        + (text.ljust(room - 1) + "\n").encode("latin1"))
+        self.file.seek(0, 2)
+
+    def append(self, t_s, state, setpoint, u, v_bus, saturated, armed) -> None:
+        row = self.buf[self.fill]
+        row[:] = np.nan
+        row[0] = t_s
+        if state is not None:
+            row[1:4] = state.p_ned
+            row[4:7] = state.v_ned
+            row[7:11] = state.q_ned_b
+            row[11:14] = state.w_b
+            row[14:18] = state.omega_rad_s
+        if setpoint is not None:
+            row[18:21] = setpoint.p_ref_ned
+            row[21:24] = setpoint.v_ref_ned
+            R = setpoint.R_ir
+            row[24] = heading(R)
+            row[25] = np.arctan2(R[2, 1], R[2, 2])      # r's tilt, 3-2-1 roll of r
+            row[26] = -np.arcsin(np.clip(R[2, 0], -1, 1))
+            row[27] = setpoint.speed_m_s
+            row[28] = setpoint.climb_m_s
+            row[34] = MODE_CODES.get(setpoint.mode, -1)
+        row[29:33] = u
+        row[33] = v_bus
+        row[35] = float(saturated)
+        row[36] = float(armed)
+        self.fill += 1
+        if self.fill == _BLOCK:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.fill:
+            self.file.write(self.buf[:self.fill].tobytes())
+            self.rows += self.fill
+            self.fill = 0
+            self._header()
+            self.file.flush()
+
+    def close(self) -> None:
+        if not self.file.closed:
+            self.flush()
+            self.file.close()
