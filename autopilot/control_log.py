@@ -67,10 +67,10 @@ class ControlLog:
             row[26] = -np.arcsin(np.clip(R[2, 0], -1, 1))
             row[27] = setpoint.speed_m_s
             row[28] = setpoint.climb_m_s
-            row[34] = MODE_CODES.get(setpoint.mode, -1)
+            row[35] = MODE_CODES.get(setpoint.mode, -1)
         row[29:33] = u
         row[33] = v_bus
-        row[35] = float(saturated)
+        row[34] = float(saturated)
         row[36] = float(armed)
         self.fill += 1
         if self.fill == _BLOCK:
