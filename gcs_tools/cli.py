@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _subcommand_modules():
     """Subcommands defined elsewhere (plant, autopilot, up, ...), imported lazily."""
     import importlib
-    names = ["sitl.cli", "autopilot.cli", "autopilot.run", "gcs_tools.launcher"]
+    names = ["sitl.cli", "autopilot.cli", "autopilot.run", "gcs_tools.launcher", "gcs_tools.plots"]
     modules = []
     for name in names:
         try:
