@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
-from .commander import Commander
+from .commander import EARTH_RADIUS_M, Commander
 from .control import LqrController
 from .control_log import ControlLog
 from .flight import FlightLogic, FlightParams, Phase, VehicleState
@@ -164,9 +164,9 @@ class Autopilot:
             elif kind == "HIL_STATE_QUATERNION":
                 if self._truth_home is None and self.truth.ready():
                     p = self.truth.p
-                    lat0 = m.lat * 1e-7 - math.degrees(p[0] / 6378137.0)
+                    lat0 = m.lat * 1e-7 - math.degrees(p[0] / EARTH_RADIUS_M)
                     lon0 = m.lon * 1e-7 - math.degrees(
-                        p[1] / (6378137.0 * math.cos(math.radians(lat0))))
+                        p[1] / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
                     self._truth_home = (lat0, lon0, m.alt * 1e-3 + p[2])
             elif kind == "BATTERY_STATUS":
                 v = m.voltages[0]

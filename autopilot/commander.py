@@ -19,7 +19,7 @@ from .vehicle_api import ACCEPTED, FlightMode, MissionStore, Outcome, Result
 
 log = logging.getLogger(__name__)
 
-EARTH_RADIUS_M = 6378137.0
+EARTH_RADIUS_M = 6371000.0   # as the plant's GPS model and PX4
 
 # MAV_LANDED_STATE
 LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = range(5)
