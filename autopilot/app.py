@@ -117,6 +117,7 @@ class Autopilot:
         self.cfg = cfg
         self.system_id = 1 + cfg.instance
         self.hil = MavSocket("127.0.0.1", 0, self.system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
+        self.hil.use_frame_decoder()
         self.plant_addr = (cfg.plant_host, cfg.plant_port + cfg.instance)
         self.controller = LqrController(schedule)
         self.flight = FlightLogic(flight_params)

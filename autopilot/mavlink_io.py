@@ -37,6 +37,11 @@ class MavSocket:
         self.mav.robust_parsing = True
         self.bad_frames = 0
         self.datagrams = 0
+        self.decode = self.parse          # per-datagram decoder (see use_frame_decoder)
+
+    def use_frame_decoder(self) -> None:
+        """Decode datagrams with the fast :class:`FrameDecoder` (the plant's HIL frames)."""
+        self.decode = FrameDecoder(self).parse
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -65,7 +70,7 @@ class MavSocket:
             except OSError:
                 continue
             self.datagrams += 1
-            yield self.parse(data), addr
+            yield self.decode(data), addr
 
     def parse(self, data: bytes) -> list:
         mav = self.mav
@@ -85,3 +90,121 @@ class MavSocket:
         mav.buf = bytearray()
         mav.buf_index = 0
         return good
+
+
+class FrameDecoder:
+    """Fast decoding of the plant's frame datagrams (the 250 Hz hot path).
+
+    pymavlink's generic parser costs ~9 µs a message; a frame holds about
+    eight.  This decoder walks the MAVLink 2 frames itself, checks each CRC
+    (with pymavlink's ``crc_extra``) and unpacks the payload with pymavlink's
+    own ``struct`` layout into light records that read like pymavlink
+    messages (``m.time_usec``, ``m.get_type()``).  Anything unusual — MAVLink
+    1, a signed frame, a message with text fields — goes to pymavlink.
+    """
+
+    _HEADER = 10
+
+    def __init__(self, fallback: MavSocket):
+        from fastcrc.crc16 import mcrf4xx
+        self._crc = mcrf4xx
+        self.fallback = fallback
+        self._types: dict = {}
+
+    def _record_type(self, msgid: int):
+        rec = self._types.get(msgid)
+        if rec is not None or msgid in self._types:
+            return rec
+        cls = mavlink.mavlink_map.get(msgid)
+        if cls is None or "s" in cls.unpacker.format or "c" in cls.unpacker.format:
+            self._types[msgid] = None
+            return None
+        rec = _RecordType(cls)
+        self._types[msgid] = rec
+        return rec
+
+    def parse(self, data: bytes) -> list:
+        out = []
+        n = len(data)
+        pos = 0
+        crc = self._crc
+        while pos < n:
+            if data[pos] != 0xFD or pos + 12 > n:
+                return self.fallback.parse(data[pos:]) if out == [] else out + \
+                    self.fallback.parse(data[pos:])
+            length = data[pos + 1]
+            if data[pos + 2] & 0x01:                  # signed: let pymavlink check it
+                return out + self.fallback.parse(data[pos:])
+            end = pos + self._HEADER + length + 2
+            if end > n:
+                self.fallback.bad_frames += 1
+                return out
+            msgid = data[pos + 7] | (data[pos + 8] << 8) | (data[pos + 9] << 16)
+            rec = self._record_type(msgid)
+            if rec is None:
+                out += self.fallback.parse(data[pos:end])
+                pos = end
+                continue
+            body = data[pos + 1:pos + self._HEADER + length]
+            if crc(rec.crc_extra, crc(body, 0xFFFF)) != data[end - 2] | (data[end - 1] << 8):
+                self.fallback.bad_frames += 1
+                pos = end
+                continue
+            payload = data[pos + self._HEADER:pos + self._HEADER + length]
+            out.append(rec.make(payload, data[pos + 5], data[pos + 6]))
+            pos = end
+        return out
+
+
+class _RecordType:
+    """Record class for one message id, built from pymavlink's definition."""
+
+    def __init__(self, cls):
+        import struct
+        self.name = cls.msgname
+        self.size = cls.unpacker.size
+        self.unpack = cls.unpacker.unpack
+        self.crc_extra = bytes([cls.crc_extra])
+        names = list(cls.ordered_fieldnames)
+        lengths = list(cls.array_lengths)
+        self.groups = [(nm, ln) for nm, ln in zip(names, lengths)]
+        self.has_arrays = any(lengths)
+        self._struct = struct
+        name = self.name
+
+        class Record:
+            __slots__ = tuple(names) + ("_src",)
+
+            def get_type(self):
+                return name
+
+            def get_srcSystem(self):
+                return self._src[0]
+
+            def get_srcComponent(self):
+                return self._src[1]
+
+        Record.__name__ = f"Fast_{name}"
+        self.cls = Record
+
+    def make(self, payload: bytes, src_system: int, src_component: int):
+        if len(payload) < self.size:                  # MAVLink 2 trailing-zero truncation
+            payload = payload + bytes(self.size - len(payload))
+        elif len(payload) > self.size:
+            payload = payload[:self.size]
+        values = self.unpack(payload)
+        rec = self.cls()
+        if self.has_arrays:
+            k = 0
+            for name, ln in self.groups:
+                if ln:
+                    setattr(rec, name, values[k:k + ln])
+                    k += ln
+                else:
+                    setattr(rec, name, values[k])
+                    k += 1
+        else:
+            for (name, _), v in zip(self.groups, values):
+                setattr(rec, name, v)
+        rec._src = (src_system, src_component)
+        return rec
