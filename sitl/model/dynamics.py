@@ -111,6 +111,10 @@ class Constants(NamedTuple):
     c_ground: float
     mu_ground: float
     substeps: int
+    # MODEL.md §7 "aero off": no rotor loads (F_j, M_hub,j, Q_j) and no body drag D_b;
+    # the motors still act.  Only for the invariant checks: set it with
+    # ``c._replace(aero_off=True)``.
+    aero_off: bool = False
 
 
 def rotor_positions(arm: float, hub_height: float, configuration: str) -> np.ndarray:
@@ -245,9 +249,10 @@ def derivative(x, u, c, env, warm, aux, record):
 
     # Body drag, centre of pressure at the CoM [P].
     speed = math.sqrt(vbx * vbx + vby * vby + vbz * vbz)
-    fx = -0.5 * rho * c.cdA_x * speed * vbx
-    fy = -0.5 * rho * c.cdA_y * speed * vby
-    fz = -0.5 * rho * c.cdA_z * speed * vbz
+    rho_drag = 0.0 if c.aero_off else rho
+    fx = -0.5 * rho_drag * c.cdA_x * speed * vbx
+    fy = -0.5 * rho_drag * c.cdA_y * speed * vby
+    fz = -0.5 * rho_drag * c.cdA_z * speed * vbz
     mx = 0.0
     my = 0.0
     mz = 0.0
@@ -261,7 +266,9 @@ def derivative(x, u, c, env, warm, aux, record):
         s = c.spin[j]
         omega = x[X_OMEGA + j]
         rx, ry, rz = c.rotor_pos[j, 0], c.rotor_pos[j, 1], c.rotor_pos[j, 2]
-        if c.variant == 2:
+        if c.aero_off:                             # §7 invariant checks: motors only
+            Fx, Fy, Fz, Mx, My, Mz, Qj, Tj, vij = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        elif c.variant == 2:
             Fx, Fy, Fz, Mx, My, Mz, Qj, Tj, vij, Ts = rotor_loads_simple(c, omega)
         else:
             # hub velocity relative to the air, with w × r_j (each rotor's own rate damping)

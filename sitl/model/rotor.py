@@ -27,6 +27,12 @@ BLEND_SA = 1.0 / (2.0 * math.sqrt(2.0))             # below it the Glauert root 
 BLEND_SB = 1.0
 
 SOLVER_MAX_ITER = 100
+# The thrust solve's secant steps converge in <= 8 iterations everywhere except
+# next to the windmill branch's square-root point (z = -2, MODEL.md §3.3), where
+# they crawl inside the bracket and ran out of SOLVER_MAX_ITER with |phi| up to
+# 1e-3 (T off by 1.5e-5 N).  After this many steps the solve bisects, which
+# meets the §3.6 bracket-width rule (1e-12 T0) within 40 more steps.
+SECANT_MAX_ITER = 20
 
 
 @njit(cache=True)
@@ -130,7 +136,17 @@ def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess):
     x0 = T_guess if 0.0 < T_guess < T0 else 0.5 * T0
     vi0 = induced_velocity(x0, V_ip, V_c, rho, A)
     f0 = x0 - T0 + K * vi0
-    if f0 == 0.0:
+    # Stopping rule of MODEL.md §3.6 step 4, applied to the warm start too.  A
+    # repeated evaluation at the same point starts on the root (|phi| ~ 1e-16);
+    # without this test the first step lands on the bracket end, the loop bisects
+    # away and comes back only to |phi| ~ tol: in the 5 m/s trim that moved T by
+    # 2e-12 N and Omega_dot by 5e-10 rad/s^2 on a re-evaluation of the same state.
+    if abs(f0) < tol:
+        x1 = x0 - f0 / (1.0 + K * vi0 / (2.0 * x0))   # polish, keep only if better
+        if 0.0 < x1 < T0 and x1 != x0:
+            vi1 = induced_velocity(x1, V_ip, V_c, rho, A)
+            if abs(x1 - T0 + K * vi1) < abs(f0):
+                return x1, vi1
         return x0, vi0
     if f0 < 0.0:
         lo = x0
@@ -139,8 +155,8 @@ def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess):
     # First step: Newton with the hover slope d v_i/dT = v_i/(2T).
     x1 = x0 - f0 / (1.0 + K * vi0 / (2.0 * x0))
     vi = vi0
-    for _ in range(SOLVER_MAX_ITER):
-        if not (lo < x1 < hi):
+    for k in range(SOLVER_MAX_ITER):
+        if k >= SECANT_MAX_ITER or not (lo < x1 < hi):
             x1 = 0.5 * (lo + hi)
         vi = induced_velocity(x1, V_ip, V_c, rho, A)
         f1 = x1 - T0 + K * vi
