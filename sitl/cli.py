@@ -35,6 +35,14 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
                    help="YAML file placing the vehicle (e.g. airborne with a misalignment)")
     p.add_argument("--duration", type=float, default=float("inf"), metavar="S",
                    help="stop after S simulated seconds")
+    # Added: the issue asks for a configurable actuator timeout; the resend timeout lets a
+    # lossy link (or a test of one) recover faster than the 50 ms default.
+    p.add_argument("--actuator-timeout", type=float, default=0.5, metavar="S",
+                   help="real time: motors to zero after S wall seconds without "
+                        "HIL_ACTUATOR_CONTROLS (default 0.5)")
+    p.add_argument("--resend-timeout", type=float, default=0.05, metavar="S",
+                   help="lockstep: resend an unanswered sensor frame after S wall seconds "
+                        "(default 0.05)")
     p.add_argument("--run-dir", metavar="DIR", help="where to write the truth log "
                    "(default runs/plant-<time>)")
 
@@ -51,6 +59,11 @@ def _cmd_plant(args: argparse.Namespace) -> int:
                   log_hz=min(args.log_rate, args.frame_rate))
     try:
         rates.check()
+        for name in ("actuator_timeout", "resend_timeout"):
+            value = getattr(args, name)
+            if not (value > 0 and value < 1e6):
+                raise ValueError(f"--{name.replace('_', '-')} must be a positive number of "
+                                 f"seconds, got {value!r}")
     except ValueError as exc:
         from gcs_tools.cli import UserError
         raise UserError(str(exc)) from None
@@ -62,8 +75,14 @@ def _cmd_plant(args: argparse.Namespace) -> int:
     speed = args.speed if args.speed is not None else (0.0 if args.lockstep else 1.0)
     cfg = ServerConfig(host=args.host, port=args.port + args.instance,
                        system_id=1 + args.instance, lockstep=args.lockstep, speed=speed,
-                       duration_s=args.duration, run_dir=run_dir)
-    server = PlantServer(plant, cfg)
+                       duration_s=args.duration, run_dir=run_dir,
+                       actuator_timeout_s=args.actuator_timeout,
+                       resend_timeout_s=args.resend_timeout)
+    try:
+        server = PlantServer(plant, cfg)
+    except OSError as exc:            # Fixed: a busy port printed a traceback, not one line
+        from gcs_tools.cli import UserError
+        raise UserError(str(exc)) from None
     install_signal_handlers(server)
     log.info("plant %s (%s) on udp %s:%d, %s, run dir %s", vehicle.name, plant.model.variant,
              cfg.host, cfg.port, "lockstep" if cfg.lockstep else f"{speed:g}x real time",

@@ -97,7 +97,6 @@ class UdpLink:
         mav.buf_index = 0
         mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         mav.have_prefix_error = False
-        before_bad = mav.total_receive_errors
         try:
             msgs = mav.parse_buffer(data) or []
         except Exception:                 # pymavlink raises on some garbage; never crash on input
@@ -105,11 +104,14 @@ class UdpLink:
             self.counters.bad_frames += 1
         good = []
         for m in msgs:
-            if m.get_type() == "BAD_DATA":
+            # Fixed: a BAD_DATA was counted twice (here and through pymavlink's
+            # total_receive_errors, which robust parsing bumps for every BAD_DATA), and an
+            # unknown message id (pymavlink's MAVLink_unknown, CRC unchecked for want of a
+            # CRC_EXTRA) was passed on as a good message and never counted.
+            if m.get_type() == "BAD_DATA" or isinstance(m, mavlink.MAVLink_unknown):
                 self.counters.bad_frames += 1
             else:
                 good.append(m)
-        self.counters.bad_frames += mav.total_receive_errors - before_bad
         # leftover bytes (a truncated frame) are garbage too
         if mav.buf_len() > 0:
             self.counters.bad_frames += 1

@@ -22,6 +22,7 @@ import numpy as np
 from .model import Model, Vehicle, default_env, make_state
 from .model import dynamics as dyn
 from .model.atmosphere import isa
+from .model.powertrain import bus_voltage
 from .sensors import SensorSuite
 from .wind import WindModel
 
@@ -131,6 +132,15 @@ class Plant:
         self.model.aux[dyn.AUX_PBAT] = 0.0
         self.initial = initial
         self._last_good = self.x.copy()
+        if initial.airborne:
+            # Fixed: rotors at the hover trim are driven at the trim voltage, so the pack
+            # already carries the hover load.  Before, the bus started at the open-circuit
+            # voltage (12.6 V instead of 12.46 V): the first BATTERY_STATUS read 1.1 % high
+            # and the first physics step ran without the sag.
+            self.u_V[:] = self.hover.voltage_V
+            self._record_aux()
+            self.env[dyn.ENV_VBUS] = bus_voltage(self.model.c, float(self.x[dyn.X_SOC]),
+                                                 float(self.model.aux[dyn.AUX_PBAT]))
         self._record_aux()
 
     def _rest_height(self) -> float:

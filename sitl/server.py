@@ -40,6 +40,7 @@ from pymavlink.dialects.v20 import all as mavlink
 from .link import UdpLink
 from .model import dynamics as dyn
 from .plant import Plant
+from .sensors import geodetic_from_ned
 from .simparams import BY_NAME, SimParams
 from .truthlog import TruthLog
 
@@ -63,6 +64,7 @@ class ServerConfig:
     speed: float = 0.0               # 0: lockstep as fast as possible; real time uses 1.0
     actuator_timeout_s: float = 0.5  # real time: motors to zero when the autopilot is silent
     resend_timeout_s: float = 0.05   # lockstep: resend an unanswered frame
+    peer_timeout_s: float = 0.5      # a silent autopilot may be replaced by a new one
     duration_s: float = math.inf     # simulated seconds to run (tests, scenarios)
     run_dir: Path | None = None
 
@@ -81,6 +83,8 @@ class PlantServer:
         self.armed = False
         self.answered_us = -1             # time_usec of the last accepted answer
         self.last_actuator_wall = -math.inf
+        self.last_peer_wall = -math.inf   # last datagram from the peer (restart detection)
+        self._sent_at = -math.inf         # lockstep: when the current frame was last sent
         self.resends = 0
         self.rejected = 0
         self.running = True
@@ -152,8 +156,10 @@ class PlantServer:
         plant = self.plant
         x = plant.x
         lat0, lon0, alt0 = plant.home
-        lat = lat0 + math.degrees(x[0] / 6378137.0)
-        lon = lon0 + math.degrees(x[1] / (6378137.0 * math.cos(math.radians(lat0))))
+        # Fixed: the same flat-Earth mapping (and Earth radius, 6 371 km) as the GPS model;
+        # with 6 378 137 m here the truth and HIL_GPS disagreed by 0.1 % of the distance
+        # from home.
+        lat, lon, _ = geodetic_from_ned(x[0:3], lat0, lon0, alt0)
         f = plant.model.aux[dyn.AUX_SPECIFIC_FORCE:dyn.AUX_SPECIFIC_FORCE + 3]
         airspeed = math.sqrt(float(np.sum((x[3:6] - plant.env[0:3]) ** 2)))
         return self.mav.hil_state_quaternion_encode(
@@ -179,11 +185,19 @@ class PlantServer:
 
     # --- incoming ------------------------------------------------------------------------
     def _handle(self, msg, addr) -> None:
+        if addr == self.peer:
+            self.last_peer_wall = time.monotonic()
         kind = msg.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
             self._on_actuators(msg, addr)
         elif kind == "HEARTBEAT":
-            if self.peer is None and msg.get_srcComponent() != COMPONENT_ID:
+            # Fixed: a restarted autopilot (new address) used to be ignored for good once a
+            # peer was known, so lockstep hung waiting for the dead one.  A heartbeat from a
+            # new non-GCS sender now takes over once the current peer has been silent for
+            # peer_timeout_s (a GCS or tool talking to the plant directly never does).
+            if msg.get_srcComponent() != COMPONENT_ID and msg.type != mavlink.MAV_TYPE_GCS and (
+                    self.peer is None
+                    or time.monotonic() - self.last_peer_wall > self.cfg.peer_timeout_s):
                 self._set_peer(addr)
         elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             if self._for_us(msg):
@@ -204,19 +218,25 @@ class PlantServer:
         if addr != self.peer:
             log.info("autopilot at %s:%d", addr[0], addr[1])
             self.peer = addr
+            self.last_peer_wall = time.monotonic()
             if self._frame_bytes:
                 self.link.send_bytes(self._frame_bytes, addr)
+                # Fixed: the lockstep loop sent the frame again at once (every run began
+                # with a duplicate of frame 0); it now counts its resend timeout from here.
+                self._sent_at = time.monotonic()
 
     def _on_actuators(self, msg, addr) -> None:
         controls = msg.controls[:4]
         if not all(math.isfinite(c) for c in controls):
             self.rejected += 1
             return
-        self._set_peer(addr)
         t_us = msg.time_usec
         if self.cfg.lockstep:
             if t_us != self.plant.time_us or t_us == self.answered_us:
                 return                     # stale, duplicate or ahead: not this frame's answer
+        # Fixed: the peer used to be taken from any finite HIL_ACTUATOR_CONTROLS before the
+        # lockstep check, so a stale or stray sender could steal the link in lockstep.
+        self._set_peer(addr)
         self.answered_us = t_us
         self.controls = [float(c) for c in controls]
         self.armed = bool(msg.mode & ARMED_FLAG)
@@ -257,7 +277,9 @@ class PlantServer:
         cmd = msg.command
         if cmd == mavlink.MAV_CMD_INJECT_FAILURE:
             result = self._inject_failure(msg.param1, msg.param2, msg.param3)
-        elif cmd == MAV_CMD_SIM_PLACE:
+        elif cmd == MAV_CMD_SIM_PLACE and msg.get_type() == "COMMAND_LONG":
+            # Fixed: COMMAND_INT has no param5/6 (x, y are integers), so _place raised
+            # AttributeError and killed the plant; the command is defined for COMMAND_LONG.
             result = self._place(msg)
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
@@ -315,7 +337,13 @@ class PlantServer:
     def _poll(self, timeout_s: float) -> None:
         if self.link.wait(timeout_s):
             for msg, addr in self.link.receive():
-                self._handle(msg, addr)
+                try:
+                    self._handle(msg, addr)
+                except Exception:         # noqa: BLE001 - never die on a peer's input
+                    # Fixed: a message that made a handler raise (e.g. a field the handler
+                    # did not expect) stopped the plant; it is now dropped and counted.
+                    self.rejected += 1
+                    log.exception("dropped %s from %s", msg.get_type(), addr)
 
     def _apply_and_advance(self) -> None:
         plant = self.plant
@@ -327,6 +355,10 @@ class PlantServer:
 
     def run(self) -> str:
         """Run until stopped or ``duration_s``; returns why it stopped."""
+        # Fixed: the stop test compared time_us * 1e-6 with duration_s in floating point,
+        # so e.g. --duration 0.1 ran one frame too many (100000 * 1e-6 < 0.1); whole us now.
+        d = self.cfg.duration_s
+        self._duration_us = round(d * 1e6) if math.isfinite(d) else math.inf
         try:
             if self.cfg.lockstep:
                 return self._run_lockstep()
@@ -342,18 +374,21 @@ class PlantServer:
         wall0 = time.monotonic()
         t0 = plant.time_s
         while self.running:
-            if plant.time_s >= self.cfg.duration_s:
+            if plant.time_us >= self._duration_us:
                 return "duration reached"
             self._frame_bytes = self._encode_frame()
-            sent_at = -math.inf
+            self._sent_at = -math.inf
             while self.running and self.answered_us != plant.time_us:
                 now = time.monotonic()
-                if self.peer is not None and now - sent_at >= self.cfg.resend_timeout_s:
-                    if sent_at > -math.inf:
+                if self.peer is not None and now - self._sent_at >= self.cfg.resend_timeout_s:
+                    if self._sent_at > -math.inf:
                         self.resends += 1
                     self.link.send_bytes(self._frame_bytes, self.peer)
-                    sent_at = now
-                self._poll(self.cfg.resend_timeout_s if self.peer is not None else 0.1)
+                    self._sent_at = now
+                if self.peer is None:
+                    self._poll(0.1)
+                else:   # wake up when the resend is due, not a full timeout after a datagram
+                    self._poll(self._sent_at + self.cfg.resend_timeout_s - time.monotonic())
             if not self.running:
                 break
             self._apply_and_advance()
@@ -376,7 +411,7 @@ class PlantServer:
         wall0 = time.monotonic()
         t0 = plant.time_s
         while self.running:
-            if plant.time_s >= self.cfg.duration_s:
+            if plant.time_us >= self._duration_us:
                 return "duration reached"
             self._frame_bytes = self._encode_frame()
             if self.peer is not None:

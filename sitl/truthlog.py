@@ -15,6 +15,7 @@ the same seed write byte-identical files.
 from __future__ import annotations
 
 import json
+import math
 import struct
 from pathlib import Path
 
@@ -42,6 +43,7 @@ COLUMNS = (
     + [(f"mag_{a}_G", "G") for a in "xyz"]
     + [("baro_alt_m", "m"), ("gps_lat_deg", "deg"), ("gps_lon_deg", "deg"), ("gps_alt_m", "m")]
     + [(f"f_ground_{a}_N", "N") for a in "ned"]
+    + [("gps_fix_type", "-")]
 )
 DTYPE = np.dtype([(name, "<f8") for name, _ in COLUMNS])
 N_COLUMNS = len(COLUMNS)
@@ -59,6 +61,7 @@ class TruthLog:
         self.rows = 0
         self.buffer = np.zeros((_BLOCK_ROWS, N_COLUMNS))
         self.fill = 0
+        self._last_fix = (0.0, 0.0, 0.0)      # lat deg, lon deg, alt m of the last GPS fix
         self._write_header()
         self.path.with_suffix(".json").write_text(json.dumps(
             {"format": "NPY v1 structured array, little-endian float64 columns",
@@ -98,9 +101,13 @@ class TruthLog:
             row[49] = imu.pressure_alt_m
         gps = getattr(plant, "last_gps", None)
         if gps is not None:
-            row[50] = gps.lat_deg
-            row[51] = gps.lon_deg
-            row[52] = gps.alt_m
+            # Fixed: a GPS without fix (failure "off") has NaN lat/lon/alt, which went
+            # into the log; the log never holds NaN: it keeps the last fix and says so in
+            # gps_fix_type (0 none, 3 3D; 0 before the first sample).
+            if gps.fix_type > 0 and math.isfinite(gps.lat_deg):
+                self._last_fix = (gps.lat_deg, gps.lon_deg, gps.alt_m)
+            row[50:53] = self._last_fix
+            row[56] = gps.fix_type
         row[53:56] = aux[dyn.AUX_GROUND_FORCE:dyn.AUX_GROUND_FORCE + 3]
         self.fill += 1
         if self.fill == _BLOCK_ROWS:

@@ -1,17 +1,38 @@
-"""Test harness: the plant as a real process and a small autopilot stand-in over real UDP."""
+"""Test harness: the plant as a real process and a small autopilot stand-in over real UDP.
+
+- :class:`PlantProcess` starts ``python -m sitl --port P --run-dir D ...`` and always
+  stops it (SIGTERM, then SIGKILL) when the ``with`` block ends.
+- :class:`Responder` is the autopilot stand-in: it answers each HIL_SENSOR frame with
+  HIL_ACTUATOR_CONTROLS from a policy, records what it saw and can stop in front of a
+  given simulated time (the plant then waits, in lockstep, for as long as the test
+  needs: that is where a test changes a parameter at a defined simulated time).
+- :class:`SimClient` is a ground-side tool talking to the plant's own component
+  (SIM_* parameters, commands) from its own socket.
+- :class:`LossyProxy` sits between a responder and the plant and drops datagrams.
+
+No wall-clock sleeps: every wait is a socket receive with a timeout.
+"""
 
 from __future__ import annotations
 
 import os
+import random
+import select
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
+import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
 REPO = Path(__file__).resolve().parents[2]
+PLANT_COMPONENT = mavlink.MAV_COMP_ID_USER1     # 25, the plant's own component
+FRAME_US = 4000                                 # 250 Hz sensor frames (the default)
+REFERENCE_SEED = 3                              # the shared reference run (conftest.py)
+REFERENCE_DURATION_S = 1.5
 
 
 def free_udp_port() -> int:
@@ -22,6 +43,26 @@ def free_udp_port() -> int:
     return port
 
 
+def write_initial_state(path: Path, position_ned_m=(0.0, 0.0, -10.0),
+                        attitude_e123_deg=(0.0, 0.0, 0.0), airborne: bool = True,
+                        velocity_ned_m_s=(0.0, 0.0, 0.0)) -> Path:
+    """An ``--initial-state`` YAML file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(
+        f"position_ned_m: {list(map(float, position_ned_m))}\n"
+        f"velocity_ned_m_s: {list(map(float, velocity_ned_m_s))}\n"
+        f"attitude_e123_deg: {list(map(float, attitude_e123_deg))}\n"
+        f"airborne: {'true' if airborne else 'false'}\n")
+    return path
+
+
+def airborne_args(run_dir: Path, z_m: float = -10.0, **kw) -> list:
+    """``--initial-state`` arguments: in the air at height -z_m, rotors at the hover trim."""
+    path = write_initial_state(Path(run_dir) / "initial_state.yaml", (0.0, 0.0, z_m), **kw)
+    return ["--initial-state", str(path)]
+
+
 class PlantProcess:
     """``python -m sitl`` with the given arguments, stopped with SIGTERM on exit."""
 
@@ -30,7 +71,7 @@ class PlantProcess:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.args = [sys.executable, "-m", "sitl", "--port", str(self.port),
-                     "--run-dir", str(self.run_dir), *args]
+                     "--run-dir", str(self.run_dir), *map(str, args)]
         self.proc = None
 
     def __enter__(self) -> "PlantProcess":
@@ -40,7 +81,10 @@ class PlantProcess:
                                      env=env, cwd=REPO)
         return self
 
-    def wait(self, timeout: float = 120.0) -> int:
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def wait(self, timeout: float = 60.0) -> int:
         return self.proc.wait(timeout)
 
     def __exit__(self, *exc) -> None:
@@ -56,69 +100,365 @@ class PlantProcess:
     def output(self) -> str:
         return (self.run_dir / "plant.log").read_text()
 
+    @property
+    def truth_path(self) -> Path:
+        return self.run_dir / "truth.npy"
+
+    def truth(self) -> np.ndarray:
+        return np.load(self.truth_path)
+
+    def truth_bytes(self) -> bytes:
+        return self.truth_path.read_bytes()
+
+
+def parse_datagram(mav, data: bytes) -> list:
+    """All good messages of one datagram (the parser is reset per datagram)."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    msgs = mav.parse_buffer(data) or []
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    return [m for m in msgs if m.get_type() != "BAD_DATA"]
+
+
+def battery_voltage_V(latest: dict, default: float = 12.6) -> float:
+    """Bus voltage from the last BATTERY_STATUS (cell 0 carries the whole pack, mV)."""
+    bat = latest.get("BATTERY_STATUS")
+    return bat.voltages[0] * 1e-3 if bat is not None else default
+
+
+def voltage_policy(u_V):
+    """Hold motor voltages ``u_V`` (V, 4) open loop: controls = u / V_bus, armed."""
+    u_V = [float(u) for u in u_V]
+
+    def policy(t_s, latest):
+        v_bus = battery_voltage_V(latest)
+        return [u / v_bus for u in u_V], True
+    return policy
+
+
+def constant_policy(controls, armed: bool = True):
+    """The same four controls every frame."""
+    controls = [float(c) for c in controls]
+    return lambda t_s, latest: (controls, armed)
+
+
+def feedback_policy(u_V, v_nominal_V: float = 12.46, gain: float = 0.5, g: float = 9.81):
+    """Hover voltages at a nominal bus voltage, corrected by this frame's accelerometer.
+
+    controls = (u / V_nom) (1 + gain (a_z + g) / g), a_z the HIL_SENSOR z specific force:
+    the commands depend on the (noisy) sensors, so the trajectory depends on the seed
+    and on every byte of the exchange, and on nothing older than the frame itself (a
+    restarted responder computes the same answers).
+    """
+    base = [float(u) / v_nominal_V for u in u_V]
+
+    def policy(t_s, latest):
+        az = latest["HIL_SENSOR"].zacc
+        k = 1.0 + gain * (az + g) / g
+        return [b * k for b in base], True
+    return policy
+
 
 class Responder:
     """Answers every HIL_SENSOR frame with HIL_ACTUATOR_CONTROLS from ``policy``.
 
-    ``policy(t_s, latest)`` returns (controls[4] in [0, 1], armed); ``latest``
-    maps message type to the last message of that type in the frame.
+    ``policy(t_s, latest)`` returns (controls[4], armed); ``latest`` maps message type to
+    the last message of that type received (this frame's, for the frame's messages).
+    The answer to a frame is computed once and resent unchanged if the plant resends the
+    frame (its answer was lost), so a policy may keep state.
+
+    ``frames`` lists the ``time_usec`` of every distinct frame in arrival order,
+    ``received`` every HIL_SENSOR including resends; ``counts`` counts messages of
+    distinct frames only.  ``hook(responder, t_us)``, if given, runs once per distinct
+    frame just before it is answered.
     """
 
-    def __init__(self, plant_port: int, policy=None, system_id: int = 1):
+    def __init__(self, plant_port: int, policy=None, system_id: int = 1, hook=None,
+                 record: bool = False, address=("127.0.0.1", None), hello_s: float = 0.2):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind(("127.0.0.1", 0))
-        self.addr = ("127.0.0.1", plant_port)
+        self.addr = (address[0], address[1] or plant_port)
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self.mav.robust_parsing = True
+        self.rx = mavlink.MAVLink(None)
+        self.rx.robust_parsing = True
         self.policy = policy or (lambda t, latest: ([0.0] * 4, False))
+        self.hook = hook
+        self.record = record
         self.latest = {}
-        self.frames = []          # time_usec of every HIL_SENSOR seen
+        self.frames = []          # distinct HIL_SENSOR time_usec, arrival order
+        self.received = []        # every HIL_SENSOR time_usec, resends included
         self.counts = {}
-        self.messages = []        # (type, msg) of everything seen, when record_all
+        self.frame_msgs = {}      # t_us -> list of messages of that frame (record=True)
+        self.other = []           # messages outside frames (PARAM_VALUE, COMMAND_ACK, ...)
+        self.answers = {}         # t_us -> (controls, armed) sent
+        self.pending = None       # a frame received but deliberately not answered yet
+        self._answer_bytes = {}
+        self._last_hello = -1e9
+        self.hello_s = hello_s    # heartbeat period while no frame comes
+
+    @property
+    def port(self) -> int:
+        return self.sock.getsockname()[1]
 
     def send(self, msg) -> None:
         self.sock.sendto(msg.pack(self.mav), self.addr)
 
+    def send_bytes(self, data: bytes) -> None:
+        self.sock.sendto(data, self.addr)
+
     def hello(self) -> None:
         self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR,
                                             mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 0))
+        self._last_hello = time.monotonic()
 
-    def receive(self, timeout: float):
-        self.sock.settimeout(timeout)
-        try:
-            data, _ = self.sock.recvfrom(65535)
-        except socket.timeout:
-            return []
-        msgs = self.mav.parse_buffer(data) or []
-        return [m for m in msgs if m.get_type() != "BAD_DATA"]
+    def actuator_bytes(self, t_us: int, controls, armed: bool) -> bytes:
+        msg = self.mav.hil_actuator_controls_encode(
+            t_us, list(controls) + [0.0] * (16 - len(controls)),
+            mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0, 1)
+        return msg.pack(self.mav)
 
-    def run(self, until_s: float, wall_timeout: float = 120.0, record_all: bool = False):
-        """Answer frames until simulated time until_s (or the wall timeout)."""
-        self.hello()
-        deadline = time.monotonic() + wall_timeout
-        last_hello = time.monotonic()
-        while time.monotonic() < deadline:
-            msgs = self.receive(0.2)
-            if not msgs and time.monotonic() - last_hello > 0.2:
-                self.hello()
-                last_hello = time.monotonic()
+    def _answer(self, t_us: int) -> None:
+        data = self._answer_bytes.get(t_us)
+        if data is None:
+            if self.hook is not None:
+                self.hook(self, t_us)
+            controls, armed = self.policy(t_us * 1e-6, self.latest)
+            self.answers[t_us] = (list(controls), bool(armed))
+            data = self.actuator_bytes(t_us, controls, armed)
+            self._answer_bytes = {t_us: data}
+        self.sock.sendto(data, self.addr)
+
+    def _datagram(self, data: bytes):
+        """Take one datagram in; returns the time_usec of its HIL_SENSOR or None."""
+        msgs = parse_datagram(self.rx, data)
+        sensor = next((m for m in msgs if m.get_type() == "HIL_SENSOR"), None)
+        if sensor is None:
+            self.other.extend(msgs)
+            for m in msgs:
+                self.latest[m.get_type()] = m
+            return None
+        t_us = sensor.time_usec
+        self.received.append(t_us)
+        if not self.frames or t_us > self.frames[-1]:
+            self.frames.append(t_us)
             for m in msgs:
                 kind = m.get_type()
                 self.latest[kind] = m
                 self.counts[kind] = self.counts.get(kind, 0) + 1
-                if record_all:
-                    self.messages.append((kind, m))
-                if kind == "HIL_SENSOR":
-                    t_us = m.time_usec
-                    self.frames.append(t_us)
-                    controls, armed = self.policy(t_us * 1e-6, self.latest)
-                    self.send(self.mav.hil_actuator_controls_encode(
-                        t_us, list(controls) + [0.0] * 12,
-                        mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0, 1))
-                    if t_us * 1e-6 >= until_s:
-                        return
-        raise TimeoutError(f"plant did not reach t = {until_s} s "
-                           f"(last frame {self.frames[-1:]} us)")
+            if self.record:
+                self.frame_msgs[t_us] = msgs
+        return t_us
+
+    def run(self, until_s: float = float("inf"), wall_timeout: float = 120.0,
+            plant: PlantProcess | None = None) -> None:
+        """Answer every frame before ``until_s``; return on the first frame at or after it.
+
+        That frame stays unanswered (``pending``), so in lockstep the plant waits at that
+        simulated time until the next :meth:`run`.  With ``plant`` given, also return
+        when the plant process has exited (e.g. its ``--duration`` ran out).
+        """
+        until_us = int(round(until_s * 1e6)) if until_s != float("inf") else 1 << 62
+        if self.pending is not None:
+            if self.pending >= until_us:
+                return
+            t_us, self.pending = self.pending, None
+            self._answer(t_us)
+        if not self.frames:
+            self.hello()
+        deadline = time.monotonic() + wall_timeout
+        self.sock.setblocking(False)
+        while True:
+            now = time.monotonic()
+            if now > deadline:
+                raise TimeoutError(f"plant did not reach t = {until_s} s in {wall_timeout} s "
+                                   f"(last frame {self.frames[-1:]} us)")
+            r, _, _ = select.select([self.sock], [], [], self.hello_s)
+            if not r:
+                if plant is not None and not plant.running():
+                    return
+                if time.monotonic() - self._last_hello >= self.hello_s:
+                    self.hello()      # announce ourselves (start, or after a restart)
+                continue
+            while True:
+                try:
+                    data, _ = self.sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                t_us = self._datagram(data)
+                if t_us is None:
+                    continue
+                if t_us != self.frames[-1]:
+                    continue          # an old resend: its answer is no use any more
+                if t_us >= until_us:
+                    self.pending = t_us
+                    return
+                self._answer(t_us)
+
+    def run_to_exit(self, plant: PlantProcess, wall_timeout: float = 120.0) -> None:
+        """Answer frames until the plant process exits (``--duration``)."""
+        self.run(float("inf"), wall_timeout, plant)
+        plant.wait(10)
 
     def close(self) -> None:
         self.sock.close()
+
+
+class SimClient:
+    """A tool on its own socket addressing the plant's component (params, commands)."""
+
+    def __init__(self, plant_port: int, system_id: int = 255,
+                 component_id: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
+                 target_system: int = 1, target_component: int = PLANT_COMPONENT):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.addr = ("127.0.0.1", plant_port)
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.rx = mavlink.MAVLink(None)
+        self.rx.robust_parsing = True
+        self.ts, self.tc = target_system, target_component
+        self.seen = []
+
+    def send(self, msg) -> None:
+        self.sock.sendto(msg.pack(self.mav), self.addr)
+
+    def _wait_for(self, match, timeout: float):
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            self.sock.settimeout(left)
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except socket.timeout:
+                return None
+            for m in parse_datagram(self.rx, data):
+                self.seen.append(m)
+                if match(m):
+                    return m
+
+    def _request(self, msg, match, timeout: float = 6.0, tries: int = 12):
+        for _ in range(tries):
+            self.send(msg)
+            reply = self._wait_for(match, timeout / tries)
+            if reply is not None:
+                return reply
+        raise TimeoutError(f"no answer to {msg.get_type()}")
+
+    @staticmethod
+    def _name(m) -> str:
+        pid = m.param_id
+        return (pid.decode() if isinstance(pid, bytes) else pid).rstrip("\x00")
+
+    def param_set(self, name: str, value: float):
+        """PARAM_SET; returns the PARAM_VALUE echo (the value in force afterwards)."""
+        return self._request(
+            self.mav.param_set_encode(self.ts, self.tc, name.encode(), float(value),
+                                      mavlink.MAV_PARAM_TYPE_REAL32),
+            lambda m: m.get_type() == "PARAM_VALUE" and self._name(m) == name)
+
+    def param_get(self, name: str) -> float:
+        return self._request(
+            self.mav.param_request_read_encode(self.ts, self.tc, name.encode(), -1),
+            lambda m: m.get_type() == "PARAM_VALUE" and self._name(m) == name).param_value
+
+    def param_list(self, timeout: float = 3.0) -> list:
+        """PARAM_REQUEST_LIST; every PARAM_VALUE received until the count is complete."""
+        self.send(self.mav.param_request_list_encode(self.ts, self.tc))
+        got = []
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            m = self._wait_for(lambda m: m.get_type() == "PARAM_VALUE",
+                               deadline - time.monotonic())
+            if m is None:
+                break
+            got.append(m)
+            if len({x.param_index for x in got}) >= m.param_count:
+                break
+        return got
+
+    def command_long(self, command: int, *params: float, target_component=None):
+        """COMMAND_LONG; returns the COMMAND_ACK for it."""
+        p = list(params) + [0.0] * (7 - len(params))
+        tc = self.tc if target_component is None else target_component
+        return self._request(
+            self.mav.command_long_encode(self.ts, tc, command, 0, *p),
+            lambda m: m.get_type() == "COMMAND_ACK" and m.command == command)
+
+    def command_int(self, command: int, *params: float, frame=mavlink.MAV_FRAME_LOCAL_NED):
+        """COMMAND_INT (param1-4, x, y, z); returns the COMMAND_ACK for it."""
+        p = list(params) + [0.0] * (7 - len(params))
+        return self._request(
+            self.mav.command_int_encode(self.ts, self.tc, frame, command, 0, 0, *p[:4],
+                                        int(p[4]), int(p[5]), p[6]),
+            lambda m: m.get_type() == "COMMAND_ACK" and m.command == command)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class LossyProxy:
+    """UDP proxy between an autopilot stand-in and the plant dropping datagrams.
+
+    The responder sends to :attr:`port`; datagrams go on to the plant from the proxy's
+    own socket and the plant's answers come back to the last responder address.  Each
+    direction drops a datagram with probability ``loss`` from its own seeded RNG.
+    """
+
+    def __init__(self, plant_port: int, loss: float = 0.1, seed: int = 0):
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)   # responder side
+        self.front.bind(("127.0.0.1", 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)    # plant side
+        self.back.bind(("127.0.0.1", 0))
+        for s in (self.front, self.back):
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.plant = ("127.0.0.1", plant_port)
+        self.loss = loss
+        self.rng_up = random.Random(seed)          # responder -> plant
+        self.rng_down = random.Random(seed + 1)    # plant -> responder
+        self.client = None
+        self.passed = {"up": 0, "down": 0}
+        self.dropped = {"up": 0, "down": 0}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    @property
+    def port(self) -> int:
+        return self.front.getsockname()[1]
+
+    def __enter__(self) -> "LossyProxy":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self.front.close()
+        self.back.close()
+
+    def _forward(self, direction: str, rng: random.Random, data: bytes, sock, addr) -> None:
+        if rng.random() < self.loss:
+            self.dropped[direction] += 1
+            return
+        self.passed[direction] += 1
+        try:
+            sock.sendto(data, addr)
+        except OSError:
+            pass
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            r, _, _ = select.select([self.front, self.back], [], [], 0.1)
+            for s in r:
+                try:
+                    data, addr = s.recvfrom(65535)
+                except OSError:
+                    continue
+                if s is self.front:
+                    self.client = addr
+                    self._forward("up", self.rng_up, data, self.back, self.plant)
+                elif self.client is not None:
+                    self._forward("down", self.rng_down, data, self.front, self.client)

@@ -1,0 +1,290 @@
+"""Bad input and faults (issue 3): fuzzed datagrams, out-of-range commands, a lossy link,
+a silent autopilot in real time and an autopilot restart in lockstep.
+
+The strongest check here is byte equality with the shared lossless reference run
+(conftest.py ``reference_run``): whatever the noise on the link, lockstep must produce the
+very same truth log.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import re
+import socket
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import all as mavlink
+from pymavlink.dialects.v20.all import x25crc
+
+from harness import (REFERENCE_DURATION_S, LossyProxy, PlantProcess, Responder, SimClient,
+                     airborne_args, constant_policy, feedback_policy)
+
+pytestmark = pytest.mark.usefixtures("warm_kernels")
+
+
+def raw_frame(msgid: int, payload: bytes, seq: int = 0, sysid: int = 1, compid: int = 1,
+              crc_extra: int | None = None, length: int | None = None) -> bytes:
+    """A MAVLink 2 frame packed by hand; the CRC is right unless told otherwise."""
+    header = bytes([0xFD, len(payload) if length is None else length, 0, 0, seq & 0xFF, sysid,
+                    compid, msgid & 0xFF, (msgid >> 8) & 0xFF, (msgid >> 16) & 0xFF])
+    if crc_extra is None:
+        crc_extra = mavlink.mavlink_map[msgid].crc_extra if msgid in mavlink.mavlink_map else 0
+    crc = x25crc(header[1:] + payload + bytes([crc_extra])).crc
+    return header + payload + crc.to_bytes(2, "little")
+
+
+def nonfinite(truth: np.ndarray) -> int:
+    a = truth.view((np.float64, len(truth.dtype.names)))
+    return int(np.count_nonzero(~np.isfinite(a)))
+
+
+def exit_counters(plant: PlantProcess) -> dict:
+    m = re.search(r"\((\d+) frames, (\d+) bad datagrams, (\d+) rejected, (\d+) resent\)",
+                  plant.output())
+    assert m, plant.output()
+    return dict(zip(("frames", "bad", "rejected", "resent"), map(int, m.groups())))
+
+
+class Fuzzer:
+    """Before each answer, throws a few hostile datagrams at the plant (seeded).
+
+    Some come from the responder's own socket, some from a stranger's; the worst ones
+    carry this very frame's time_usec with full-power commands, so that if the plant
+    ever accepted one the trajectory (and the truth log) would change.
+    """
+
+    def __init__(self, plant_port: int, seed: int = 1):
+        self.rng = random.Random(seed)
+        self.stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.stranger.bind(("127.0.0.1", 0))
+        self.stranger.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 16)
+        self.plant = ("127.0.0.1", plant_port)
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.known_ids = sorted(mavlink.mavlink_map)
+        self.sent = {"garbage": 0, "nonfinite": 0, "random_valid": 0, "stale": 0}
+
+    def close(self) -> None:
+        self.stranger.close()
+
+    def _answer(self, t_us: int, controls) -> bytes:
+        return self.mav.hil_actuator_controls_encode(
+            t_us, list(controls) + [0.0] * 12, mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 1
+        ).pack(self.mav)
+
+    def __call__(self, responder: Responder, t_us: int) -> None:
+        rng = self.rng
+        full = self._answer(t_us, [1.0] * 4)
+        for _ in range(3):
+            kind = rng.randrange(9)
+            via = responder.send_bytes if rng.random() < 0.5 else \
+                (lambda d: self.stranger.sendto(d, self.plant))
+            if kind == 0:      # random bytes, not starting with a MAVLink magic byte
+                data = bytes([rng.choice([b for b in range(256) if b not in (0xFD, 0xFE)])]) + \
+                    rng.randbytes(rng.randrange(0, 300))
+                self.sent["garbage"] += 1
+            elif kind == 1:    # random bytes after a MAVLink 2 magic (header-deep garbage)
+                data = b"\xfd" + rng.randbytes(rng.randrange(0, 300))
+            elif kind == 2:    # CRC-valid frame of a random known id, random payload
+                msgid = rng.choice(self.known_ids)
+                size = mavlink.mavlink_map[msgid].unpacker.size
+                data = raw_frame(msgid, rng.randbytes(rng.randrange(1, size + 1)),
+                                 rng.randrange(256), rng.randrange(256), rng.randrange(256))
+                self.sent["random_valid"] += 1
+            elif kind == 3:    # CRC-valid frame of an unknown id
+                data = raw_frame(rng.randrange(20000, 1 << 24) | 0x800000,
+                                 rng.randbytes(rng.randrange(1, 200)))
+                self.sent["garbage"] += 1
+            elif kind == 4:    # this frame's answer with NaN / inf commands
+                bad = [1.0] * 4
+                bad[rng.randrange(4)] = rng.choice([math.nan, math.inf, -math.inf])
+                data = self._answer(t_us, bad)
+                self.sent["nonfinite"] += 1
+            elif kind == 5:    # this frame's full-power answer with a broken CRC
+                data = bytearray(full)
+                data[-1 - rng.randrange(2)] ^= 1 + rng.randrange(255)
+                data = bytes(data)
+                self.sent["garbage"] += 1
+            elif kind == 6:    # ... truncated
+                data = full[:rng.randrange(1, len(full) - 1)]
+                self.sent["garbage"] += 1
+            elif kind == 7:    # ... with a wrong length byte
+                data = bytearray(full)
+                data[1] = (data[1] + rng.choice([-7, -1, 1, 9])) % 256
+                data = bytes(data)
+                self.sent["garbage"] += 1
+            else:              # well-formed answers for the previous or the next frame
+                data = self._answer(t_us + rng.choice([-4000, 4000, 8000]), [1.0] * 4)
+                self.sent["stale"] += 1
+            via(data)
+
+
+def test_fuzzed_datagrams_leave_lockstep_running_counted_and_unchanged(tmp_path, u_hover,
+                                                                       reference_run):
+    with PlantProcess(tmp_path, *reference_run["args"], *airborne_args(tmp_path)) as plant:
+        fuzz = Fuzzer(plant.port)
+        r = Responder(plant.port, feedback_policy(u_hover), hook=fuzz)
+        sim = SimClient(plant.port)
+        try:
+            r.run(REFERENCE_DURATION_S - 0.1)
+            sent = dict(fuzz.sent)          # all of it handled before the plant advanced
+            bad = sim.param_get("SIM_RX_BAD")
+            dropped = sim.param_get("SIM_RX_DROP")
+            r.run_to_exit(plant)
+        finally:
+            r.close()
+            sim.close()
+            fuzz.close()
+        assert plant.wait(10) == 0, plant.output()
+        log = plant.truth()
+    assert sent["garbage"] > 300 and sent["nonfinite"] > 50 and sent["random_valid"] > 50
+    assert r.frames == reference_run["frames"]                   # every frame, in order
+    assert bad >= sent["garbage"]                                # each counted at least once
+    assert dropped >= sent["nonfinite"]
+    assert nonfinite(log) == 0
+    # Nothing of it reached the physics: the same bytes as the clean run.
+    assert plant.truth_bytes() == reference_run["bytes"]
+    assert "Traceback" not in plant.output()
+    # ... nor the link: the plant never took a stranger for its autopilot.
+    assert plant.output().count("autopilot at") == 1
+
+
+def test_bad_frames_and_rejected_commands_are_counted_exactly(tmp_path):
+    with PlantProcess(tmp_path, "--lockstep", "--duration", 0.1) as plant:
+        r = Responder(plant.port)
+        sim = SimClient(plant.port)
+        stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            r.run(0.05)                               # the plant waits at t = 0.052 s
+            mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+            good = mav.hil_actuator_controls_encode(r.pending, [0.5] * 16, 0, 1).pack(mav)
+            broken = bytearray(good)
+            broken[-2] ^= 0x5A
+            hostile = ([raw_frame(0xABCDE + k, b"\x01" * 20) for k in range(5)]  # unknown id
+                       + [bytes(broken)] * 4                                     # bad CRC
+                       + [good[:k] for k in (5, 20, 40)])                        # truncated
+            nan = mav.hil_actuator_controls_encode(r.pending, [math.nan] * 16, 0, 1).pack(mav)
+            for data in hostile + [nan, nan]:
+                stranger.sendto(data, ("127.0.0.1", plant.port))
+            bad = sim.param_get("SIM_RX_BAD")
+            dropped = sim.param_get("SIM_RX_DROP")
+            r.run_to_exit(plant)
+        finally:
+            r.close()
+            sim.close()
+            stranger.close()
+    assert bad == 5 + 4 + 3                 # one count per bad frame, unknown ids included
+    assert dropped == 2
+    assert exit_counters(plant) == {"frames": 25, "bad": 12, "rejected": 2, "resent": 0}
+
+
+def test_commands_outside_0_1_are_clamped(tmp_path, u_hover):
+    def run(name, controls):
+        d = tmp_path / name
+        with PlantProcess(d, "--lockstep", "--duration", 1.0, *airborne_args(d)) as plant:
+            r = Responder(plant.port, constant_policy(controls))
+            try:
+                r.run_to_exit(plant)
+            finally:
+                r.close()
+            assert plant.wait(10) == 0, plant.output()
+            return plant.truth_bytes(), plant.truth()
+
+    wild, log = run("wild", [5.0, 1.0, -2.0, 1e30])
+    tame, _ = run("tame", [1.0, 1.0, 0.0, 1.0])
+    assert wild == tame
+    assert nonfinite(log) == 0
+    assert np.all(log["u1_cmd_V"][1:] == log["v_bus_V"][1:])      # 5.0 -> 1.0 x V_bus
+    assert np.all(log["u3_cmd_V"] == 0.0)                        # -2.0 -> 0
+
+
+def test_lossy_link_lockstep_recovers_every_frame(tmp_path, u_hover, reference_run):
+    with PlantProcess(tmp_path, *reference_run["args"], "--resend-timeout", 0.01,
+                      *airborne_args(tmp_path)) as plant, \
+            LossyProxy(plant.port, loss=0.1, seed=5) as proxy:
+        sim = SimClient(plant.port)
+        resends = []
+        hook = (lambda resp, t_us: resends.append(sim.param_get("SIM_RESEND"))
+                if t_us == 1_400_000 else None)
+        r = Responder(proxy.port, feedback_policy(u_hover), hook=hook)
+        try:
+            r.run_to_exit(plant, wall_timeout=90)
+        finally:
+            r.close()
+            sim.close()
+        assert plant.wait(10) == 0, plant.output()
+        log = plant.truth()
+        counters = exit_counters(plant)
+    # the proxy really dropped ~10 % each way
+    for way in ("up", "down"):
+        total = proxy.passed[way] + proxy.dropped[way]
+        assert 0.05 < proxy.dropped[way] / total < 0.15
+    assert r.frames == reference_run["frames"]
+    assert len(r.received) > len(r.frames)                       # resends did arrive
+    t_us = np.round(log["t_s"] * 1e6).astype(np.int64)
+    assert np.all(np.diff(t_us) == 20_000) and t_us[0] == 0      # no row lost or repeated
+    assert plant.truth_bytes() == reference_run["bytes"]
+    # Each datagram lost on the critical path (a frame, or its answer) costs one resend.
+    assert resends and resends[0] > 0
+    assert counters["resent"] >= proxy.dropped["up"] + proxy.dropped["down"] - 5
+
+
+def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path, u_hover,
+                                                                        vehicle):
+    speed, timeout_s, T = 4.0, 0.25, 6.0
+    with PlantProcess(tmp_path, "--speed", speed, "--actuator-timeout", timeout_s,
+                      "--duration", T, *airborne_args(tmp_path, z_m=-4.0)) as plant:
+        r = Responder(plant.port, constant_policy([u / 12.46 for u in u_hover]), hello_s=0.01)
+        try:
+            r.run(0.6)                      # answer up to 0.6 s, then fall silent
+            wall0 = time.monotonic()
+            plant.wait(30)
+            wall = time.monotonic() - wall0
+        finally:
+            r.close()
+        assert plant.proc.returncode == 0, plant.output()
+        log = plant.truth()
+    t_first, t_last = min(r.answers) * 1e-6, max(r.answers) * 1e-6
+    t = log["t_s"]
+    cmd = log["u1_cmd_V"]
+    assert t_first < 0.4
+    assert np.all(cmd[(t > t_first + 0.02) & (t <= t_last)] > 4.0)   # flying on the commands
+    t_cut = t[np.flatnonzero((t > t_last) & (cmd == 0.0))[0]]
+    assert np.all(cmd[t >= t_cut] == 0.0)                       # and never again
+    # the ESCs held the last command for the timeout: 0.25 s wall = 1 s simulated at 4x
+    # (less if the plant fell behind the wall clock, never more)
+    assert 0.3 * speed * timeout_s < t_cut - t_last <= speed * timeout_s + 0.05
+    # paced: never faster than 4x the wall clock
+    assert wall > 0.9 * (T - 0.6) / speed
+    # ... falls and lands: comes to rest at the rest height, level
+    m, g = vehicle.body.mass_kg, vehicle.environment.gravity_m_s2
+    gear = np.array(vehicle.ground.gear_points_b_m).reshape(-1, 3)
+    z_rest = -(gear[:, 2].max() - m * g / (len(gear) * vehicle.ground.stiffness_N_m))
+    end = t > T - 0.5
+    assert np.all(np.abs(log["p_d_m"][end] - z_rest) < 1e-3)
+    assert np.all(np.abs(log["v_d_m_s"][end]) < 1e-3)
+    assert np.all(log["f_ground_d_N"][end] < -0.9 * m * g)
+    assert np.max(log["p_d_m"]) < z_rest + 0.01                 # gear compression only
+    assert np.min(log["p_d_m"][t > t_cut]) < -3.0                # it was still up at the cut
+    assert nonfinite(log) == 0
+
+
+def test_lockstep_survives_an_autopilot_restart(tmp_path, u_hover, reference_run):
+    with PlantProcess(tmp_path, *reference_run["args"], *airborne_args(tmp_path)) as plant:
+        first = Responder(plant.port, feedback_policy(u_hover))
+        try:
+            first.run(0.6)                  # answers up to 0.596 s, then "crashes"
+        finally:
+            first.close()
+        second = Responder(plant.port, feedback_policy(u_hover))   # new socket, new port
+        try:
+            second.run_to_exit(plant)
+        finally:
+            second.close()
+        assert plant.wait(10) == 0, plant.output()
+    assert first.frames[-1] == 600_000 and first.pending == 600_000
+    assert second.frames[0] == 600_000                           # the plant waited there
+    assert first.frames[:-1] + second.frames == reference_run["frames"]
+    assert plant.truth_bytes() == reference_run["bytes"]
