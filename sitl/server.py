@@ -150,7 +150,8 @@ class PlantServer:
             imu.mag_b_G[0], imu.mag_b_G[1], imu.mag_b_G[2],
             imu.abs_pressure_hPa, 0.0, imu.pressure_alt_m, imu.temperature_C,
             imu.fields_updated))
-        return b"".join(m.pack(mav) for m in out)
+        pack = self.link.packer.pack
+        return b"".join(pack(m) for m in out)
 
     def _state_quaternion(self, t_us: int):
         plant = self.plant
