@@ -75,7 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _subcommand_modules():
     """Subcommands defined elsewhere (plant, autopilot, up, ...), imported lazily."""
     import importlib
-    names = ["sitl.cli", "autopilot.cli", "autopilot.run", "gcs_tools.launcher", "gcs_tools.plots"]
+    names = ["sitl.cli", "autopilot.cli", "autopilot.run", "gcs_tools.launcher", "gcs_tools.plots",
+             "gcs_tools.mission", "gcs_tools.fly", "gcs_tools.monitor", "gcs_tools.joystick",
+             "gcs_tools.params"]
     modules = []
     for name in names:
         try:
@@ -107,4 +109,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m gcs_tools.cli`: run the imported module's main, whose UserError is the
+    # class the subcommands raise (this file's own copy, __main__.UserError, is not).
+    from gcs_tools.cli import main as _main
+    sys.exit(_main())

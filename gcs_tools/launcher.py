@@ -5,6 +5,15 @@ autopilot reports it is flying the plant (it touches ``ready-<name>`` in
 the run directory), prints how to connect, and then supervises: Ctrl-C or
 SIGTERM stops both children cleanly; if either child dies the other is
 stopped and the user is told which one died and why.
+
+``--instances N`` starts N such vehicles, instance ``I+k`` (``I`` from
+``--instance``, default 0) with system id ``1+I+k`` and PX4 SITL's port
+offsets: plant HIL port 4560+i; the autopilot sends to 127.0.0.1:14550 from
+18570+i (every vehicle on the one QGroundControl port, told apart by system
+id) and to 127.0.0.1:14540+i from 14580+i (one API port per vehicle).  Each
+vehicle logs into ``RUN_DIR/vehicle<id>``; one summary lists them all.  The
+ports are checked before anything starts, so a second ``quadsitl up`` on the
+same instances fails at once with the port it needs.
 """
 
 from __future__ import annotations
@@ -59,13 +68,38 @@ class Child:
         return "\n".join("    " + line for line in lines[-n:])
 
 
+# Instance 10's API port would be 14550 (the GCS port); from 40 on, API ports 14540+i
+# meet the autopilots' own local ports 14580+i.
+MAX_INSTANCE = 39
+GCS_PORT_INSTANCE = 10
+
+
 def instance_ports(instance: int) -> dict:
     """PX4 SITL's port conventions for instance i."""
     return {"hil": 4560 + instance, "gcs_remote": 14550, "gcs_local": 18570 + instance,
             "api_remote": 14540 + instance, "api_local": 14580 + instance}
 
 
-def vehicle_commands(args: argparse.Namespace, instance: int, run_dir: Path) -> list[Child]:
+def busy_ports(instances: list[int]) -> list[str]:
+    """The UDP ports the vehicles bind that something else holds already."""
+    import socket
+    busy = []
+    for i in instances:
+        p = instance_ports(i)
+        for label, port in (("plant", p["hil"]), ("autopilot GCS link", p["gcs_local"]),
+                            ("autopilot API link", p["api_local"])):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                busy.append(f"{port} ({label} of instance {i})")
+            finally:
+                s.close()
+    return busy
+
+
+def vehicle_commands(args: argparse.Namespace, instance: int, run_dir: Path,
+                     label: str = "") -> list[Child]:
     py = sys.executable
     plant = [py, "-m", "sitl", "--instance", str(instance), "--seed", str(args.seed + instance),
              "--run-dir", str(run_dir)]
@@ -89,29 +123,50 @@ def vehicle_commands(args: argparse.Namespace, instance: int, run_dir: Path) -> 
     if args.initial_state:
         autopilot.append("--start-airborne")
     autopilot += list(args.autopilot_arg or [])
-    return [Child("plant", plant, run_dir / "plant.log"),
-            Child("autopilot", autopilot, run_dir / "autopilot.log")]
+    suffix = f" {label}" if label else ""
+    return [Child("plant" + suffix, plant, run_dir / "plant.log"),
+            Child("autopilot" + suffix, autopilot, run_dir / "autopilot.log")]
 
 
-def connect_text(instances: list[int]) -> str:
-    lines = ["quadsitl is up. Connect with:"]
+def connect_text(instances: list[int], run_dirs: dict | None = None, clock: str = "") -> str:
+    """How to reach every vehicle: one summary for all of them."""
+    run_dirs = run_dirs or {}
+    n = len(instances)
+    ids = [i + 1 for i in instances]
+    gcs = instance_ports(instances[0])["gcs_remote"]
+    which = (f"system id {ids[0]}" if n == 1 else
+             f"all {n} vehicles, system ids {ids[0]}..{ids[-1]}")
+    head = f"quadsitl is up: {n} vehicle{'s' if n > 1 else ''}" + (f" ({clock})" if clock else "")
+    lines = [head + ". Connect with:",
+             f"  QGroundControl, MAVProxy: listen on udp 127.0.0.1:{gcs} ({which})",
+             f"      mavproxy.py --master=udpin:127.0.0.1:{gcs}"]
+    lines.append("  one vehicle each on its API port: MAVSDK udpin://0.0.0.0:PORT, pymavlink "
+                 "mavutil.mavlink_connection('udpin:127.0.0.1:PORT'), quadsitl tools "
+                 "--connect udpin:127.0.0.1:PORT")
+    lines.append(f"    {'vehicle':<8} {'system id':<10} {'API PORT':<9} {'plant HIL':<10} logs")
     for i in instances:
         p = instance_ports(i)
-        lines.append(f"  vehicle {i + 1} (system id {i + 1}):")
-        lines.append(f"    QGroundControl / MAVProxy  listen on udp 127.0.0.1:{p['gcs_remote']} "
-                     f"(mavproxy.py --master=udpin:127.0.0.1:{p['gcs_remote']})")
-        lines.append(f"    MAVSDK                     udpin://0.0.0.0:{p['api_remote']}")
-        lines.append(f"    pymavlink                  mavutil.mavlink_connection("
-                     f"'udpin:127.0.0.1:{p['api_remote']}')")
+        lines.append(f"    {i + 1:<8} {i + 1:<10} {p['api_remote']:<9} {p['hil']:<10} "
+                     f"{run_dirs.get(i, '')}")
     lines.append("Ctrl-C stops everything.")
     return "\n".join(lines)
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
     from gcs_tools.cli import UserError
+    if args.instances < 1:
+        raise UserError(f"--instances {args.instances}: at least one vehicle")
+    instances = [args.instance + k for k in range(args.instances)]
+    if instances[0] < 0 or instances[-1] > MAX_INSTANCE or GCS_PORT_INSTANCE in instances:
+        raise UserError(f"instances {instances[0]}..{instances[-1]}: PX4's port layout allows "
+                        f"0..{MAX_INSTANCE} except {GCS_PORT_INSTANCE} (whose API port, 14550, "
+                        "is the ground-station port)")
+    busy = busy_ports(instances)
+    if busy:
+        raise UserError(f"UDP port {busy[0]} is in use (another quadsitl or PX4 SITL running? "
+                        "--instance N picks other ports)")
     run_root = Path(args.run_dir) if args.run_dir else \
         Path("runs") / time.strftime("up-%Y%m%d-%H%M%S")
-    instances = [args.instance + k for k in range(args.instances)]
     env = dict(os.environ)
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     repo_root = str(Path(__file__).resolve().parents[1])
@@ -124,35 +179,47 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    run_dirs = {}
     try:
         for i in instances:
             run_dir = run_root / f"vehicle{i + 1}" if len(instances) > 1 else run_root
             run_dir.mkdir(parents=True, exist_ok=True)
-            for child in vehicle_commands(args, i, run_dir):
+            run_dirs[i] = run_dir
+            for child in vehicle_commands(args, i, run_dir,
+                                          str(i + 1) if len(instances) > 1 else ""):
                 child.start(env)
                 children.append(child)
         print(f"starting {len(instances)} vehicle(s); logs in {run_root}", flush=True)
-        ready = [c for c in children if c.name == "autopilot"]
+        autopilots = [c for c in children if c.name.startswith("autopilot")]
+        plants = [c for c in children if c.name.startswith("plant")]
+        partner = {id(a): b for x, y in zip(plants, autopilots) for a, b in ((x, y), (y, x))}
+
+        def all_ready() -> bool:
+            return all(Path(c.argv[c.argv.index("--ready-file") + 1]).exists()
+                       for c in autopilots)
+
+        clock = "lockstep" if args.lockstep else (f"speed x{args.speed:g}" if args.speed
+                                                  else "real time")
         deadline = time.monotonic() + READY_TIMEOUT_S
-        while not all(Path(c.argv[c.argv.index('--ready-file') + 1]).exists() for c in ready):
-            dead = [c for c in children if not c.alive()]
-            if dead or stopping["signal"] or time.monotonic() > deadline:
-                break
-            time.sleep(0.1)
-        else:
-            print(connect_text(instances), flush=True)
+        announced = False
         while not stopping["signal"]:
-            dead = [c for c in children if not c.alive()]
-            if dead:
-                c = dead[0]
+            if not announced and all_ready():
+                print(connect_text(instances, run_dirs, clock), flush=True)
+                announced = True
+            for c in children:
+                if c.alive():
+                    continue
                 code = c.proc.returncode
-                if code == 0 and args.duration is not None:
-                    print(f"{c.name} finished its --duration run", flush=True)
-                    return 0
+                if code == 0 and args.duration is not None and (
+                        c in plants or not partner[id(c)].alive()):
+                    continue           # this vehicle finished its --duration run
                 raise UserError(f"the {c.name} process died (exit code {code}); its log "
                                 f"{c.log_path} ends with:\n{c.last_lines()}")
-            if time.monotonic() > deadline and not all(
-                    Path(c.argv[c.argv.index('--ready-file') + 1]).exists() for c in ready):
+            if args.duration is not None and not any(p.alive() for p in plants):
+                print(f"finished the --duration {args.duration:g} s run"
+                      + (f" of {len(plants)} vehicles" if len(plants) > 1 else ""), flush=True)
+                return 0
+            if not announced and time.monotonic() > deadline:
                 raise UserError(f"the vehicle was not ready within {READY_TIMEOUT_S:.0f} s; "
                                 f"see the logs in {run_root}")
             time.sleep(0.1)
@@ -179,7 +246,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--instance", type=int, default=0, metavar="N",
                    help="first instance number (ports and system id offset)")
-    p.add_argument("--instances", type=int, default=1, metavar="N", help="number of vehicles")
+    p.add_argument("--instances", type=int, default=1, metavar="N",
+                   help="number of vehicles: system ids 1+I .. N+I, each with its own plant "
+                        "and autopilot and PX4's port offsets (default 1)")
     p.add_argument("--estimator", choices=("ekf", "truth"), default="ekf")
     p.add_argument("--initial-state", metavar="FILE",
                    help="start in the air (YAML, see quadsitl plant --help)")
