@@ -14,8 +14,6 @@ import json
 
 from sitl.model import ConfigError, load_vehicle
 
-from .linearize import LinearizationError
-from .lqr import MODES, DesignError, layout
 
 
 def register(subparsers) -> None:
@@ -36,6 +34,9 @@ def register(subparsers) -> None:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
+    # Imported here: python-control is slow to import and only `design` needs it.
+    from .linearize import LinearizationError
+    from .lqr import MODES, DesignError, layout
     from .schedule import design_schedule
     vehicle = load_vehicle(args.vehicle)          # ConfigError names the file and the key
     try:
