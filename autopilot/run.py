@@ -27,11 +27,25 @@ def add_autopilot_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --start-airborne: heading of the reference frame to hold "
                         "(default: the heading found)")
     p.add_argument("--run-dir", metavar="DIR",
-                   help="write the control log (control.npy) and link logs here")
+                   help="write the control log (control.npy) and link logs here (the "
+                        "ground-station telemetry log is DIR/gcs.tlog)")
     p.add_argument("--ready-file", metavar="PATH",
                    help="touch PATH once frames flow and the estimate is ready (launchers)")
     p.add_argument("--takeoff", type=float, default=None, metavar="ALT",
                    help="arm and take off to ALT metres as soon as the estimate is ready")
+    g = p.add_argument_group("ground-station link (MAVLink face)")
+    g.add_argument("--identity", choices=("px4", "generic"), default="px4",
+                   help="HEARTBEAT identity and mode encoding: px4 (MAV_AUTOPILOT_PX4, PX4 "
+                        "custom modes, so QGroundControl/MAVSDK show and set modes; not a "
+                        "claim to be PX4) or generic (MAV_AUTOPILOT_GENERIC)")
+    g.add_argument("--signing-key", metavar="FILE",
+                   help="turn MAVLink 2 signing on with the key in FILE (32 raw bytes, 64 hex "
+                        "digits, or a passphrase hashed with SHA-256)")
+    g.add_argument("--state-dir", metavar="DIR",
+                   help="where parameters persist (default $QUADSITL_STATE_DIR, else "
+                        "~/.local/state/quadsitl), in DIR/instance<N>/params.json")
+    g.add_argument("--gcs-bind", default="127.0.0.1", metavar="ADDR",
+                   help="address the ground-station ports bind to (default loopback)")
 
 
 def build_autopilot(args: argparse.Namespace):
@@ -57,12 +71,21 @@ def build_autopilot(args: argparse.Namespace):
 
 
 def _cmd_autopilot(args: argparse.Namespace) -> int:
+    from .gcs import attach
+    from gcs_tools.cli import UserError
     ap = build_autopilot(args)
+    try:
+        face = attach(ap, args)
+    except (OSError, ValueError) as exc:
+        raise UserError(str(exc)) from None
     signal.signal(signal.SIGTERM, ap.stop)
     signal.signal(signal.SIGINT, ap.stop)
     log.info("autopilot system %d, estimator %s, plant at %s:%d", ap.system_id,
              args.estimator, *ap.plant_addr)
-    ap.run()
+    try:
+        ap.run(extra_sockets=face.extra_sockets(), on_idle=face.on_idle)
+    finally:
+        face.close()
     log.info("autopilot stopped after %d frames (%d duplicates)", ap.frames, ap.duplicates)
     return 0
 
