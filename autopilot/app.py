@@ -137,6 +137,10 @@ class Autopilot:
         self.frame_hooks = []             # callables(autopilot) run after each control step
         self._truth_home = None
         self._started = False
+        # GPS receiver and battery as the plant reports them (failsafes, pre-arm checks)
+        self.gps_fix_type: int | None = None      # last HIL_GPS fix_type
+        self.gps_t_s: float | None = None         # its time (plant clock)
+        self.battery_fraction: float | None = None    # BATTERY_STATUS battery_remaining / 100
         self.commander = Commander(self)
         self.log = ControlLog(cfg.run_dir / "control.npy") if cfg.run_dir else None
 
@@ -160,6 +164,7 @@ class Autopilot:
             elif kind == "ODOMETRY":
                 self.truth.on_odometry(m)
             elif kind == "HIL_GPS":
+                self.gps_fix_type, self.gps_t_s = int(m.fix_type), m.time_usec * 1e-6
                 if isinstance(self.source, EkfSource):
                     self.source.on_gps(m)
             elif kind == "HIL_STATE_QUATERNION":
@@ -173,6 +178,8 @@ class Autopilot:
                 v = m.voltages[0]
                 if 0 < v < 65535:
                     self.v_bus = v * 1e-3
+                if 0 <= m.battery_remaining <= 100:
+                    self.battery_fraction = m.battery_remaining / 100.0
             elif kind == "HIL_SENSOR":
                 self.on_frame(m)
 

@@ -1,9 +1,24 @@
 """The Commander: the one door through which the MAVLink face commands the vehicle.
 
-It owns the flight mode, the pre-arm checks and the announcements
-(STATUSTEXT); it drives :class:`autopilot.flight.FlightLogic` and reports the
-vehicle's status (mode, armed, landed state, home, battery, health) for the
-telemetry services.  All times are the plant's simulated time.
+It owns the flight mode, the pre-arm checks, the failsafes and the
+announcements (STATUSTEXT); it drives :class:`autopilot.flight.FlightLogic`
+with programs of steps (a mission, a return, a hold, ...) and reports the
+vehicle's status (mode, armed, landed state, home) for the telemetry
+services.  All times are the plant's simulated time (the last frame's).
+
+Modes and what flies them::
+
+    HOLD      brake, hover on the spot (paper §4.1)         HoldStep
+    ALTITUDE  operator mode: sticks set r (paper §4.2)       OperatorStep
+    POSITION  operator mode; cyclic released: brake, hover   OperatorStep(position)
+    MISSION   automatic mode: the mission (paper §4.3)       MissionRunner.program
+    RETURN    climb to RTL_RETURN_ALT, fly home, land        mission.return_steps
+    LAND      descend, touchdown, auto-disarm                LandStep
+    TAKEOFF   vertical climb, then HOLD                      TakeoffStep
+    OFFBOARD  guided setpoints; setpoint loss → HOLD         OffboardStep
+
+Every method the MAVLink face calls returns an :class:`Outcome`; a refusal
+carries its reason, which is also announced.
 """
 
 from __future__ import annotations
@@ -14,31 +29,70 @@ from collections import deque
 
 import numpy as np
 
-from .flight import Phase
+from .failsafe import Action, FailsafeInputs, FailsafeMonitor
+from .flight import (HoldStep, LandStep, OffboardStep, OffboardTarget, OperatorStep, Phase,
+                     Sticks, FollowStep)
+from .flight_params import ParamView
+from .geo import EARTH_RADIUS_M, global_from_ned, ned_from_global
+from .geofence import FenceError, Geofence
+from .mission import MissionError, MissionRunner, return_steps, validate
+from .trajectory import Trajectory, plan_profile, polyline_path
 from .vehicle_api import ACCEPTED, FlightMode, MissionStore, Outcome, Result
 
 log = logging.getLogger(__name__)
 
-EARTH_RADIUS_M = 6371000.0   # as the plant's GPS model and PX4
+__all__ = ["Commander", "EARTH_RADIUS_M"]
 
 # MAV_LANDED_STATE
 LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = range(5)
 # MAV_SEVERITY
 SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 3, 4, 5, 6
 
+OPERATOR_MODES = (FlightMode.ALTITUDE, FlightMode.POSITION)
+
 
 class Commander:
-    """Mode management and commands on top of an :class:`autopilot.app.Autopilot`."""
+    """Mode management, commands and failsafes on top of an :class:`autopilot.app.Autopilot`."""
 
     def __init__(self, autopilot, params=None):
         self.ap = autopilot
         self.flight = autopilot.flight
         self.missions = MissionStore()
-        self.params = params            # the parameter registry (MAVLink face), optional
+        self._params = ParamView(params)
+        self.flight.param = self._params
         self.mode = FlightMode.HOLD
         self.announcements: deque = deque(maxlen=64)     # (severity, text)
-        self.home = None                # (lat_deg, lon_deg, alt_m) and NED origin
-        self.battery_min_v = 10.5       # pre-arm threshold (a parameter when registered)
+        self.home = None                # (lat_deg, lon_deg, alt_m) of the NED origin
+        self.battery_min_v = 10.5       # pre-arm: bus voltage
+        self.runner = MissionRunner(self.missions, lambda: self.home, self.announce, self.param)
+        self.failsafes = FailsafeMonitor(self.param)
+        self.failsafe_action = Action.NONE     # the active failsafe's (until the pilot acts)
+        self.gcs_seen = False
+        self.gcs_last_s: float | None = None
+        self.gcs_lost = False
+        self.fence_enabled = True
+        self._fence: Geofence | None = None
+        self._fence_key = None
+        self.fence_breach: str | None = None
+        self._mission_list = self.missions.mission
+
+    # --- parameters -------------------------------------------------------------------------
+    @property
+    def params(self):
+        """The parameter registry (MAVLink face); ``get(name)``; None: defaults."""
+        return self._params.registry
+
+    @params.setter
+    def params(self, registry) -> None:
+        self._params.registry = registry
+
+    def param(self, name: str) -> float:
+        return self._params.get(name)
+
+    def set_param_override(self, name: str, value: float) -> None:
+        """Tests and scenarios: a value that wins over the registry."""
+        self.param(name)                           # KeyError for an unknown name
+        self._params.overrides[name] = float(value)
 
     # --- announcements -------------------------------------------------------------------
     def announce(self, severity: int, text: str) -> None:
@@ -58,6 +112,10 @@ class Commander:
     def state(self):
         return self.ap.state
 
+    def now(self) -> float:
+        st = self.ap.state
+        return st.t_s if st is not None else self.flight.t_s
+
     @property
     def landed_state(self) -> int:
         phase = self.flight.phase
@@ -69,6 +127,70 @@ class Commander:
             return LANDED_LANDING
         return LANDED_IN_AIR
 
+    @property
+    def in_air(self) -> bool:
+        return self.flight.in_air
+
+    # the modes this Commander can enter (the MAVLink face's AVAILABLE_MODES)
+    supported_modes = tuple(FlightMode)
+
+    @property
+    def failsafe(self) -> bool:
+        """A failsafe action is in force (HEARTBEAT system status CRITICAL)."""
+        return self.failsafe_action > Action.WARN
+
+    def mission_state(self) -> tuple[int, int]:
+        """(MISSION_STATE, mission mode) for MISSION_CURRENT: mode 1 in MISSION, 2 suspended."""
+        n = len(self.missions.mission)
+        if n == 0:
+            return 1, 0                                   # MISSION_STATE_NO_MISSION
+        if self.runner.finished:
+            return 5, 1 if self.mode is FlightMode.MISSION else 2   # COMPLETE
+        if self.mode is FlightMode.MISSION and self.armed:
+            return 3, 1                                   # ACTIVE
+        if self.runner.started:
+            return 4, 2                                   # PAUSED
+        return 2, 2                                       # NOT_STARTED
+
+    def change_speed(self, speed_m_s: float | None) -> Outcome:
+        """MAV_CMD_DO_CHANGE_SPEED (ground speed): the cruise speed of the trajectories
+        planned from now on (the current segment keeps its profile); None: back to
+        MPC_XY_CRUISE."""
+        if speed_m_s is not None:
+            if not (math.isfinite(speed_m_s) and speed_m_s > 0):
+                return Outcome(Result.DENIED, f"speed {speed_m_s!r} m/s must be positive")
+            cap = self.param("MPC_XY_VEL_MAX")
+            if speed_m_s > cap:
+                self.announce(SEV_WARNING, f"Speed {speed_m_s:g} m/s capped at {cap:g} m/s "
+                                           f"(MPC_XY_VEL_MAX, the gain schedule's grid)")
+        self.runner.cruise = speed_m_s
+        return ACCEPTED
+
+    def set_home(self, lat_deg: float | None = None, lon_deg: float | None = None,
+                 alt_m: float | None = None) -> Outcome:
+        """MAV_CMD_DO_SET_HOME: the point Return flies to and lands on (None: here).
+        The NED origin (``home``, HOME_POSITION's reference) stays where the estimator put it."""
+        st = self.state
+        if lat_deg is None:
+            if st is None:
+                return Outcome(Result.TEMPORARILY_REJECTED, "no position yet")
+            p = st.p_ned.copy()
+        else:
+            if self.home is None:
+                return Outcome(Result.TEMPORARILY_REJECTED, "home not known yet")
+            if not all(math.isfinite(v) for v in (lat_deg, lon_deg, alt_m)):
+                return Outcome(Result.DENIED, "set home: position must be finite")
+            p = ned_from_global(lat_deg, lon_deg, alt_m, self.home)
+        self.flight.home_ned = p
+        self.announce(SEV_INFO, "Home set")
+        return ACCEPTED
+
+    def return_home_global(self):
+        """(lat, lon, alt MSL) of the point Return lands on, or None before home is known."""
+        if self.home is None:
+            return None
+        return global_from_ned(self.flight.home_ned, self.home)
+
     def on_ground(self) -> bool:
         st = self.state
         if st is None:
@@ -76,6 +198,14 @@ class Commander:
         return self.landed_state == LANDED_ON_GROUND or (
             abs(st.v_ned[2]) < 0.3 and st.p_ned[2] > self.flight.ground_z_ned - 0.3)
 
+    def global_position(self):
+        """(lat_deg, lon_deg, alt_msl_m) of the estimate, or None before home is known."""
+        st = self.state
+        if st is None or self.home is None:
+            return None
+        return global_from_ned(st.p_ned, self.home)
+
+    # --- pre-arm -------------------------------------------------------------------------------
     def prearm_failures(self) -> list[str]:
         """Every reason the vehicle may not arm now (each becomes a STATUSTEXT)."""
         reasons = []
@@ -84,22 +214,34 @@ class Commander:
             reasons += ap.source.health_reasons() or ["estimator not converged"]
         if ap.v_bus < self.battery_min_v:
             reasons.append(f"battery {ap.v_bus:.2f} V below {self.battery_min_v:.2f} V")
+        frac = getattr(ap, "battery_fraction", None)
+        need = max(self.param("COM_ARM_BAT_MIN"), self.param("BAT_LOW_THR"))
+        if frac is not None and frac < need:
+            reasons.append(f"battery {frac:.0%} below {need:.0%}")
         st = ap.state
         if st is not None and (np.linalg.norm(st.v_ned) > 0.5 or np.linalg.norm(st.w_b) > 0.5):
             reasons.append("vehicle is moving")
+        if np.max(np.abs(ap.omega)) > 50.0:
+            reasons.append("rotors are turning: not on the ground")
+        fix = getattr(ap, "gps_fix_type", None)
+        if fix is not None and fix < 3:
+            reasons.append(f"no 3D GPS fix (fix type {fix})")
+        if st is not None and self.fence_enabled:
+            why = self._fence_check(st.p_ned)
+            if why:
+                reasons.append(f"outside the geofence ({why})")
+        if self.failsafes.active("battery_critical"):
+            reasons.append("battery critical")
+        if self.mode is FlightMode.MISSION:
+            try:
+                validate(self.missions.mission, self.home)
+            except MissionError as exc:
+                reasons.append(f"mission: {exc}")
+        if self.mode in OPERATOR_MODES and not self._sticks_fresh():
+            reasons.append("no manual control input")
         return reasons
 
-    def global_position(self):
-        """(lat_deg, lon_deg, alt_msl_m) of the estimate, or None before home is known."""
-        st = self.state
-        if st is None or self.home is None:
-            return None
-        lat0, lon0, alt0 = self.home
-        lat = lat0 + math.degrees(st.p_ned[0] / EARTH_RADIUS_M)
-        lon = lon0 + math.degrees(st.p_ned[1] / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
-        return lat, lon, alt0 - st.p_ned[2]
-
-    # --- commands ---------------------------------------------------------------------------
+    # --- commands (the MAVLink face) -------------------------------------------------------------
     def arm(self, force: bool = False) -> Outcome:
         if self.armed:
             return ACCEPTED
@@ -112,7 +254,15 @@ class Commander:
         if self.state is None:
             return self.refuse("Arming denied: no state estimate", Result.TEMPORARILY_REJECTED)
         self.flight.arm(self.state)
+        self.failsafe_action = Action.NONE
         self.announce(SEV_INFO, "Armed")
+        # arming in a mode that flies from the ground starts it (PX4: mission on arm)
+        if self.mode is FlightMode.MISSION:
+            self._start_mission_program()
+        elif self.mode in OPERATOR_MODES:
+            self.flight.run([OperatorStep(self.mode is FlightMode.POSITION)], self.mode.value)
+        elif self.mode is FlightMode.OFFBOARD and self._offboard_fresh():
+            self.flight.run([OffboardStep()], "offboard")
         return ACCEPTED
 
     def disarm(self, force: bool = False) -> Outcome:
@@ -126,57 +276,339 @@ class Commander:
         return ACCEPTED
 
     def takeoff(self, alt_m: float | None = None) -> Outcome:
+        if alt_m is not None and math.isnan(alt_m):
+            alt_m = None
         if alt_m is not None and not (math.isfinite(alt_m) and 0.5 <= alt_m <= 500.0):
             return self.refuse(f"Takeoff denied: altitude {alt_m!r} m outside [0.5, 500]")
+        if self.armed and not self.on_ground():
+            return self.refuse("Takeoff denied: already flying")
         if not self.armed:
             out = self.arm()
             if not out.ok:
                 return out
-        if not self.on_ground():
-            return self.refuse("Takeoff denied: already flying")
-        self.flight.takeoff(self.state, alt_m)
+        alt = self.param("MIS_TAKEOFF_ALT") if alt_m is None else alt_m
+        self._user()
+        self.flight.takeoff(self.state, alt)
         self.set_mode_name(FlightMode.TAKEOFF)
         return ACCEPTED
 
     def land(self) -> Outcome:
-        if not self.armed or self.on_ground():
+        if not self.armed or not self.in_air:
             return self.refuse("Land denied: not flying")
-        self.flight.land(self.state)
-        self.set_mode_name(FlightMode.LAND)
+        self._user()
+        self._land()
         return ACCEPTED
 
     def hold(self) -> Outcome:
-        if not self.armed or self.state is None:
-            self.set_mode_name(FlightMode.HOLD)
-            return ACCEPTED
-        if not self.on_ground():
-            self.flight.hold(self.state)
-        self.set_mode_name(FlightMode.HOLD)
+        self._user()
+        self._hold()
         return ACCEPTED
 
     def set_mode(self, mode: FlightMode) -> Outcome:
         """Switch flight mode (the MAVLink face decodes the identity's encoding)."""
+        mode = FlightMode(mode)
         if mode is FlightMode.HOLD:
             return self.hold()
         if mode is FlightMode.LAND:
             return self.land()
         if mode is FlightMode.TAKEOFF:
             return self.takeoff()
-        return Outcome(Result.UNSUPPORTED, f"mode {mode.value} not available yet")
+        if mode is FlightMode.MISSION:
+            return self.start_mission()
+        if mode is FlightMode.RETURN:
+            return self.return_to_launch()
+        if mode in OPERATOR_MODES:
+            if not self._sticks_fresh():
+                return self.refuse(f"Mode {mode.value} denied: no manual control input")
+            self._user()
+            if self.armed:
+                self.flight.run([OperatorStep(mode is FlightMode.POSITION)], mode.value)
+            self.set_mode_name(mode)
+            return ACCEPTED
+        if mode is FlightMode.OFFBOARD:
+            if not self._offboard_fresh():
+                return self.refuse("Mode offboard denied: no offboard setpoints")
+            self._user()
+            if self.armed:
+                self.flight.run([OffboardStep()], "offboard")
+            self.set_mode_name(mode)
+            return ACCEPTED
+        return Outcome(Result.UNSUPPORTED, f"mode {mode.value} not available")
+
+    def start_mission(self, first: int | None = None) -> Outcome:
+        """MISSION mode from item ``first`` (default: the current one)."""
+        items = self.missions.mission
+        if items is not self._mission_list:         # uploaded since: a fresh start
+            self._mission_list = items
+            self.runner.reset()
+        try:
+            validate(items, self.home)
+        except MissionError as exc:
+            return self.refuse(f"Mission denied: {exc}")
+        if first is not None:
+            if not (0 <= int(first) < len(items)):
+                return self.refuse(f"Mission denied: item {first} outside 0..{len(items) - 1}")
+            self.missions.set_current(int(first))
+        if self.missions.current >= len(items):
+            self.runner.reset()
+            self.missions.set_current(0)
+        self._user()
+        self.set_mode_name(FlightMode.MISSION)
+        if self.armed:
+            self._start_mission_program()
+        return ACCEPTED
+
+    def pause_mission(self) -> Outcome:
+        """Hold where it is; MISSION (or start_mission) resumes from the current item."""
+        return self.hold()
+
+    def return_to_launch(self) -> Outcome:
+        if not self.armed or not self.in_air:
+            return self.refuse("Return denied: not flying")
+        self._user()
+        self._return()
+        return ACCEPTED
+
+    def manual_control(self, x: float, y: float, z: float, r: float) -> Outcome:
+        """MANUAL_CONTROL axes, ±1000: x pitch (+ forward), y roll (+ right), z thrust 0..1000
+        (500 centre: hold height), r yaw (+ right)."""
+        vals = (x, y, z, r)
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+            return Outcome(Result.DENIED, "manual control: axes must be finite")
+        c = lambda v, lo=-1.0: min(max(v / 1000.0, lo), 1.0)   # noqa: E731
+        self.flight.sticks = Sticks(c(x), c(y), c(z, 0.0), c(r), self.now())
+        return ACCEPTED
+
+    def set_position_target(self, p_ned=None, v_ned=None, yaw: float | None = None,
+                            yaw_rate: float | None = None) -> Outcome:
+        """Guided target (SET_POSITION_TARGET_LOCAL_NED): position and/or velocity (NED from
+        home, m and m/s), yaw (rad) or yaw rate (rad/s); None = not given."""
+        try:
+            p = None if p_ned is None else _finite3(p_ned)
+            v = None if v_ned is None else _finite3(v_ned)
+        except ValueError as exc:
+            return Outcome(Result.DENIED, str(exc))
+        yaw = None if yaw is None or not math.isfinite(yaw) else float(yaw)
+        yaw_rate = None if yaw_rate is None or not math.isfinite(yaw_rate) else float(yaw_rate)
+        if p is None and v is None and yaw is None and yaw_rate is None:
+            return Outcome(Result.DENIED, "offboard: empty setpoint")
+        self.flight.offboard = OffboardTarget("posvel", p, v, yaw, yaw_rate, t_s=self.now())
+        return ACCEPTED
+
+    def set_global_position_target(self, lat_deg: float, lon_deg: float, alt_m: float,
+                                   v_ned=None, yaw: float | None = None,
+                                   yaw_rate: float | None = None,
+                                   relative_alt: bool = True) -> Outcome:
+        """SET_POSITION_TARGET_GLOBAL_INT: ``alt_m`` above home (``relative_alt``) or MSL."""
+        if self.home is None:
+            return Outcome(Result.TEMPORARILY_REJECTED, "offboard: home not known yet")
+        if not all(math.isfinite(v) for v in (lat_deg, lon_deg, alt_m)):
+            return Outcome(Result.DENIED, "offboard: position must be finite")
+        alt_msl = self.home[2] + alt_m if relative_alt else alt_m
+        return self.set_position_target(ned_from_global(lat_deg, lon_deg, alt_msl, self.home),
+                                        v_ned, yaw, yaw_rate)
+
+    def set_attitude_target(self, q, body_rates=None, thrust: float = 0.5) -> Outcome:
+        """SET_ATTITUDE_TARGET: r's attitude ``q`` (NED, scalar first) and a thrust in [0, 1]
+        that sets the climb rate (0.5 holds height by the z integral, 1 full climb);
+        the body rates are not used (the LQR aligns b with r)."""
+        try:
+            q = np.asarray(q, float).reshape(4)
+        except ValueError:
+            return Outcome(Result.DENIED, "attitude target: q must have 4 entries")
+        n = float(np.linalg.norm(q))
+        if not (np.all(np.isfinite(q)) and n > 0.5) or not math.isfinite(thrust):
+            return Outcome(Result.DENIED, "attitude target: q and thrust must be finite")
+        q = q / n
+        # E123 is singular at ±90° pitch: refuse tilts beyond 45°
+        tilt = math.degrees(math.acos(min(1.0, abs(1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2)))))
+        if tilt > 45.0:
+            return Outcome(Result.DENIED, f"attitude target: tilt {tilt:.0f} deg beyond 45")
+        self.flight.offboard = OffboardTarget("attitude", q_ned_b=q, thrust=float(thrust),
+                                              t_s=self.now())
+        return ACCEPTED
+
+    def reposition(self, lat_deg: float, lon_deg: float, alt_m: float,
+                   yaw: float | None = None, relative_alt: bool = False) -> Outcome:
+        """MAV_CMD_DO_REPOSITION: fly there and hold (NaN keeps the current coordinate;
+        ``alt_m`` MSL unless ``relative_alt``; ``yaw`` rad)."""
+        if not self.armed or not self.in_air:
+            return self.refuse("Reposition denied: not flying")
+        if self.home is None:
+            return self.refuse("Reposition denied: home not known", Result.TEMPORARILY_REJECTED)
+        st = self.state
+        cur = global_from_ned(st.p_ned, self.home)
+        lat = lat_deg if math.isfinite(lat_deg) else cur[0]
+        lon = lon_deg if math.isfinite(lon_deg) else cur[1]
+        alt = (self.home[2] + alt_m if relative_alt else alt_m) if math.isfinite(alt_m) else cur[2]
+        target = ned_from_global(lat, lon, alt, self.home)
+        heading = yaw if yaw is not None and math.isfinite(yaw) else None
+        self._user()
+
+        def build(fl, p0, psi, t0):
+            if np.linalg.norm(target - p0) < 0.05:
+                return None
+            path, _, _ = polyline_path([p0, target])
+            zones = path.zones(fl.caps())
+            return Trajectory(path, plan_profile(zones, fl.limits()), t0, psi, zones)
+
+        self.flight.run([FollowStep(build, "reposition", acc_rad_m=0.5),
+                         HoldStep(heading_rad=heading)], "reposition")
+        self.set_mode_name(FlightMode.HOLD)
+        return ACCEPTED
+
+    def gcs_link(self, seen: bool, lost: bool = False) -> None:
+        """The MAVLink face reports the ground-station link: ``seen=True`` on every GCS
+        heartbeat (the commander times COM_DL_LOSS_T on the plant's clock), ``lost=True``
+        when the face has itself judged the link lost."""
+        if seen:
+            self.gcs_seen = True
+            self.gcs_last_s = self.now()
+            self.gcs_lost = False
+        if lost:
+            self.gcs_lost = True
+
+    def fence_enable(self, enabled: bool) -> Outcome:
+        """MAV_CMD_DO_FENCE_ENABLE."""
+        self.fence_enabled = bool(enabled)
+        self.announce(SEV_INFO, f"Geofence {'enabled' if enabled else 'disabled'}")
+        return ACCEPTED
 
     def set_mode_name(self, mode: FlightMode) -> None:
         if mode is not self.mode:
             self.mode = mode
             self.announce(SEV_INFO, f"Mode: {mode.value}")
 
+    # --- internals: modes --------------------------------------------------------------------
+    def _user(self) -> None:
+        """A pilot's command: the active failsafe gives way."""
+        self.failsafe_action = Action.NONE
+
+    def _hold(self) -> None:
+        if self.armed and self.in_air:
+            self.flight.run([HoldStep()], "hold")
+        elif self.armed:
+            self.flight.run([], "hold")             # on the ground: stop whatever was to fly
+        self.set_mode_name(FlightMode.HOLD)
+
+    def _land(self, blind: bool = False) -> None:
+        self.flight.run([LandStep(blind=blind)], "land")
+        self.set_mode_name(FlightMode.LAND)
+
+    def _return(self) -> None:
+        self.flight.run(return_steps(self.flight, self.param), "return")
+        self.set_mode_name(FlightMode.RETURN)
+
+    def _start_mission_program(self) -> None:
+        self._mission_list = self.missions.mission
+        self.flight.run(self.runner.program(self.flight), "mission")
+
+    def _sticks_fresh(self) -> bool:
+        s = self.flight.sticks
+        return s is not None and self.now() - s.t_s <= self.param("COM_RC_LOSS_T")
+
+    def _offboard_fresh(self) -> bool:
+        o = self.flight.offboard
+        return o is not None and self.now() - o.t_s <= self.param("COM_OF_LOSS_T")
+
+    def _fence_check(self, p_ned) -> str | None:
+        key = (self.missions.version, self.home)
+        if key != self._fence_key:
+            self._fence_key = key
+            try:
+                self._fence = Geofence.from_items(self.missions.fence, self.home) \
+                    if self.missions.fence else Geofence()
+            except FenceError as exc:
+                self.announce(SEV_WARNING, f"Geofence ignored: {exc}")
+                self._fence = Geofence()
+        return self._fence.breach(p_ned, self.param("GF_MAX_HOR_DIST"),
+                                  self.param("GF_MAX_VER_DIST"))
+
+    def _apply_failsafe(self, fired) -> None:
+        act = fired.action
+        self.announce(SEV_CRITICAL if act >= Action.RETURN else SEV_WARNING, fired.text)
+        if act is Action.WARN or act is Action.NONE:
+            return
+        if act <= self.failsafe_action:
+            log.info("failsafe %s: %s already active", fired.name, self.failsafe_action.name)
+            return
+        if act in (Action.HOLD, Action.RETURN) and self.flight.phase is Phase.LAND:
+            log.info("failsafe %s: already landing", fired.name)     # landing beats both
+            return
+        self.failsafe_action = act
+        if act is Action.HOLD:
+            self._hold()
+        elif act is Action.RETURN:
+            self._return()
+        elif act is Action.LAND:
+            self._land()
+        elif act is Action.LAND_BLIND:
+            self._land(blind=True)
+        elif act is Action.TERMINATE:
+            self.flight.disarm()
+            self.ap.controller.reset()
+            self.announce(SEV_CRITICAL, "Flight terminated: motors off")
+
     # --- per frame ---------------------------------------------------------------------------
     def update(self) -> None:
-        """Called after every control step: follow phase changes made by the flight logic."""
+        """Called after every control step: events of the flight logic, failsafes."""
         if self.home is None:
             self.home = self.ap.home()
-        phase = self.flight.phase
-        if phase is Phase.HOLD and self.mode is FlightMode.TAKEOFF:
-            self.set_mode_name(FlightMode.HOLD)
-        if phase is Phase.DISARMED and self.mode is FlightMode.LAND:
-            self.announce(SEV_INFO, "Landed, disarmed")
-            self.set_mode_name(FlightMode.HOLD)
+        fl = self.flight
+        # events from the steps
+        while fl.events:
+            _, name = fl.events.popleft()
+            if name == "takeoff_done" and self.mode is FlightMode.TAKEOFF:
+                self.set_mode_name(FlightMode.HOLD)
+            elif name == "landed":
+                self.announce(SEV_INFO, "Landed")
+            elif name == "auto_disarmed":
+                self.ap.controller.reset()
+                self.announce(SEV_INFO, "Disarmed (landed)")
+                if self.mode is not FlightMode.MISSION:
+                    self.set_mode_name(FlightMode.HOLD)
+        if fl.phase is Phase.TAKEOFF and fl.program_name == "takeoff" \
+                and self.mode is FlightMode.HOLD:
+            self.set_mode_name(FlightMode.TAKEOFF)        # the app's --takeoff start
+        # a new mission: forget the old one's progress; uploaded while flying one: hold
+        # (rather than jump to its item 0)
+        if self.missions.mission is not self._mission_list:
+            self._mission_list = self.missions.mission
+            self.runner.reset()
+            if self.mode is FlightMode.MISSION and self.armed and self.in_air:
+                self.announce(SEV_WARNING, "Mission changed in flight: holding")
+                self._hold()
+        st = self.state
+        if st is None:
+            return
+        t = st.t_s
+        self.fence_breach = self._fence_check(st.p_ned) if self.fence_enabled else None
+        sticks, of = fl.sticks, fl.offboard
+        ap = self.ap
+        inputs = FailsafeInputs(
+            t_s=t, armed=self.armed, in_air=self.in_air,
+            operator_mode=self.mode in OPERATOR_MODES,
+            offboard_mode=self.mode is FlightMode.OFFBOARD,
+            gcs_seen=self.gcs_seen, gcs_last_s=self.gcs_last_s, gcs_lost=self.gcs_lost,
+            manual_last_s=None if sticks is None else sticks.t_s,
+            offboard_last_s=None if of is None else of.t_s,
+            battery_fraction=getattr(ap, "battery_fraction", None),
+            fence_breach=self.fence_breach,
+            gps_seen=getattr(ap, "gps_fix_type", None) is not None,
+            gps_ok=(getattr(ap, "gps_fix_type", None) or 0) >= 3,
+            gps_last_s=getattr(ap, "gps_t_s", None))
+        for fired in self.failsafes.update(inputs):
+            self._apply_failsafe(fired)
+        for name in self.failsafes.cleared:
+            if name in ("gcs", "gps", "geofence", "manual"):
+                self.announce(SEV_INFO, {"gcs": "Ground station link regained",
+                                         "gps": "GPS fix regained",
+                                         "geofence": "Back inside the geofence",
+                                         "manual": "Manual control regained"}[name])
+
+
+def _finite3(v) -> np.ndarray:
+    a = np.asarray(v, float).reshape(3)
+    if not np.all(np.isfinite(a)):
+        raise ValueError("offboard: values must be finite")
+    return a

@@ -13,6 +13,14 @@ mode) uses conditional integration as anti-windup: an integrator is frozen
 while any motor voltage is saturated.  A change of mode initialises the new
 mode's integrators so the motor command does not jump (bumpless transfer);
 a change of working point moves the interpolated gains continuously.
+
+In automatic mode ∫(v^h − v_ref^h) dt is the position error against the
+moving reference (MODEL.md §8), so on entry it starts as that error,
+R_hi (p − p_ref), rather than by least squares: the upper level starts its
+trajectories where the vehicle is, the law is then exactly the hover law
+about the moving reference (the two designs have the same K), and a switch
+hover ↔ automatic does not bump.  When r turns (the path's heading, the
+paper's spiral) the integrators, components in h, are rotated with it.
 """
 
 from __future__ import annotations
@@ -22,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .linearize import C_P, C_V, controller_state_from_sim
+from .linearize import C_OMEGA, C_P, C_V, controller_state_from_sim
 from .lqr import layout
 from .schedule import ModeGains, Schedule
 
@@ -39,6 +47,12 @@ class Setpoint:
     climb_m_s: float = 0.0              # working point: climb rate, positive up
     p_ref_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     v_ref_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    # thrust feed-forward: extra specific thrust (m/s², + = more) the reference's
+    # acceleration needs beyond the working point's trim; it moves the trim's rotor
+    # speeds and voltages to the steady state that gives it (the LQR then has no lag
+    # to make up in the collective)
+    thrust_ff_m_s2: float = 0.0
+    integrate: bool = True              # False: integrators held at zero (QS_OP_ZINT = 0)
 
 
 class LqrController:
@@ -53,11 +67,14 @@ class LqrController:
         self.saturated = False
         self._gains_key = None
         self._gains: ModeGains | None = None
+        self._heading = None              # ψ_ri of the last frame (automatic integrators)
+        self._ff_omega, self._ff_u = _thrust_ff_gains(schedule)
 
     def reset(self) -> None:
         self.mode = None
         self.integrators = np.zeros(0)
         self.u_last = None
+        self._heading = None
 
     def gains(self, sp: Setpoint) -> ModeGains:
         key = (sp.mode, sp.speed_m_s, sp.climb_m_s)
@@ -85,14 +102,31 @@ class LqrController:
         lay = layout(sp.mode)
         xp, p_err, v_err = self.feedback(sp, x_sim, gains)
         ni = len(lay.integrated)
+        psi = heading(sp.R_ir)
         if sp.mode != self.mode:
-            self.integrators = self._bumpless(gains, xp, ni)
+            if sp.mode == "automatic":
+                self.integrators = np.clip(p_err, -self.integrator_limit, self.integrator_limit)
+            else:
+                self.integrators = self._bumpless(gains, xp, ni)
             self.mode = sp.mode
+        elif sp.mode == "automatic" and self._heading is not None and psi != self._heading:
+            # the integrators are components in h: follow h as it turns
+            c, s = math.cos(psi - self._heading), math.sin(psi - self._heading)
+            ix, iy = self.integrators[0], self.integrators[1]
+            self.integrators[0], self.integrators[1] = c * ix + s * iy, -s * ix + c * iy
+        self._heading = psi
         x = np.concatenate([xp, self.integrators])
-        u_raw = gains.u0 - gains.K @ (x - gains.x0)
+        x0, u0 = gains.x0, gains.u0
+        if sp.thrust_ff_m_s2 and self._ff_omega is not None:
+            x0 = x0.copy()
+            x0[C_OMEGA:C_OMEGA + 4] += sp.thrust_ff_m_s2 * self._ff_omega
+            u0 = u0 + sp.thrust_ff_m_s2 * self._ff_u
+        u_raw = u0 - gains.K @ (x - x0)
         u = np.clip(u_raw, 0.0, v_bus)
         self.saturated = bool(np.any(u != u_raw))
-        if ni and not self.saturated:
+        if ni and not sp.integrate:
+            self.integrators = np.zeros(ni)
+        elif ni and not self.saturated:
             errs = []
             for k in lay.integrated:
                 errs.append(p_err[2] if k == C_P + 2 else v_err[k - C_V])
@@ -112,6 +146,21 @@ class LqrController:
         target = gains.u0 - K_p @ (xp - gains.x0[:n]) - self.u_last
         xi, *_ = np.linalg.lstsq(K_i, target, rcond=None)
         return np.clip(xi, -self.integrator_limit, self.integrator_limit)
+
+
+def _thrust_ff_gains(schedule):
+    """(ΔΩ, Δu) per m/s² of extra thrust: the steady state of the rotor and motor rows of
+    the hover linearization, the same ΔΩ on every rotor (pure collective)."""
+    try:
+        i = list(schedule.speeds).index(0.0)
+        j = list(schedule.climbs).index(0.0)
+        A, B = schedule.A[i, j], schedule.B[i, j]
+    except (AttributeError, ValueError, IndexError, TypeError):
+        return None, None
+    d_omega = -1.0 / float(np.sum(A[C_V + 2, C_OMEGA:C_OMEGA + 4]))    # v̇_z per Ω, all rotors
+    ones = np.ones(4) * d_omega
+    d_u = -np.linalg.solve(B[C_OMEGA:C_OMEGA + 4], A[C_OMEGA:C_OMEGA + 4, C_OMEGA:C_OMEGA + 4] @ ones)
+    return ones, d_u
 
 
 def yaw_frame(psi: float) -> np.ndarray:

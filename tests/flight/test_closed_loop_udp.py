@@ -1,0 +1,425 @@
+"""Closed-loop flights over real UDP in lockstep: the plant as a process, the paper's tests.
+
+Each scenario runs one of two ways (flight_procs.py):
+
+- with the MAVLink face (``autopilot.gcs``) present: plant *and* autopilot as
+  processes (``python -m sitl --lockstep`` + ``python -m autopilot``), the test a
+  ground station on the API port 14540+i, driving only through MAVLink (MISSION_*,
+  COMMAND_LONG, MANUAL_CONTROL, PARAM_SET, HEARTBEAT); figures from the plant's truth
+  log and the autopilot's control log;
+- without it: the plant process and the autopilot object over the real HIL link, the
+  test playing the MAVLink face by calling the Commander each frame.
+
+Conditions are the paper's: the full state measured (``--estimator truth``), no wind.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import all as mavlink
+
+from autopilot.flight_params import DEFAULTS
+from autopilot.geo import global_from_ned
+from autopilot.vehicle_api import FlightMode, MissionItem, MissionType
+from flight_procs import MavlinkFlight, UdpFlight, gcs_available
+
+NAN = float("nan")
+HOME = (50.2885, 18.6773, 0.0)          # the plant's default home (sitl.plant.DEFAULT_HOME)
+AIRBORNE_10M = {"position_ned_m": [0.0, 0.0, -10.0], "airborne": True}
+MAVLINK = gcs_available()
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+LQR_HOVER, LQR_OPERATOR, LQR_AUTOMATIC = 0, 1, 2     # control.npy mode codes
+
+
+def wp(seq, n, e, alt, cmd=16, p1=0.0, p2=0.0, p3=0.0, p4=NAN, home=HOME):
+    lat, lon, _ = global_from_ned([n, e, 0.0], home)
+    return MissionItem(seq, 6, cmd, p1, p2, p3, p4, int(round(lat * 1e7)),
+                       int(round(lon * 1e7)), alt)
+
+
+def paper_4_3_items():
+    return [MissionItem(0, 2, 178, 1, 1.0, -1), wp(1, 10, 0, 10),
+            MissionItem(2, 2, 178, 1, 2.0, -1), wp(3, 30, 0, 20)]
+
+
+def square_items():
+    return [MissionItem(0, 6, 22, 0, 0, 0, NAN, 0, 0, 5.0), wp(1, 10, 0, 5), wp(2, 10, 10, 5),
+            wp(3, 0, 10, 5), wp(4, -5, 5, 7), MissionItem(5, 2, 20)]
+
+
+def helix_items():
+    return [wp(0, 10, 0, 16, cmd=18, p1=2, p3=5.0)]
+
+
+def to_plant(port: int, msg) -> None:
+    """A MAVLink message straight to the plant's own component (SIM_* params, failures)."""
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.sendto(msg.pack(mav), ("127.0.0.1", port))
+    s.close()
+
+
+def first_time(t, cond):
+    k = np.flatnonzero(cond)
+    return t[k[0]] if len(k) else None
+
+
+def truth_arrays(log):
+    p = np.stack([log["p_n_m"], log["p_e_m"], log["p_d_m"]], axis=1)
+    v = np.stack([log["v_n_m_s"], log["v_e_m_s"], log["v_d_m_s"]], axis=1)
+    return log["t_s"], p, v
+
+
+# --- the paper's §4.2 operator test ---------------------------------------------------------
+def check_operator_4_2(t, p, v, release_s=7.0):
+    """The §4.2 figures: travel, sideways drift, height error, time to stop."""
+    after = t >= 1.0
+    k1 = np.searchsorted(t, 1.0)
+    travel = p[-1, 0] - p[k1, 0]
+    drift = np.max(np.abs(p[after, 1] - p[k1, 1]))
+    dz = np.max(np.abs(p[after, 2] - p[k1, 2]))
+    speed = np.linalg.norm(v, axis=1)
+    stopped = first_time(t, (t > release_s) & (speed < 0.05))
+    assert 9.0 < travel < 14.0, travel
+    assert drift < 0.005, f"sideways drift {drift * 1e3:.2f} mm"     # paper: < 5 mm
+    assert dz < 0.1, f"height error {dz:.3f} m"                      # with the z integral
+    assert stopped is not None and stopped - release_s < 3.0         # stated bound: 3 s
+    assert np.ptp(p[t > stopped + 1.0, 0]) < 0.05                    # and stays there
+    print(f"\n§4.2: travel {travel:.2f} m, sideways {drift * 1e3:.2f} mm, height "
+          f"{dz * 1e3:.1f} mm, stopped {stopped - release_s:.2f} s after release, drift after "
+          f"{np.ptp(p[t > stopped + 1.0, 0]) * 1e3:.1f} mm")
+    return travel, drift, dz, stopped - release_s
+
+
+def test_operator_mode_paper_4_2(tmp_path):
+    if MAVLINK:
+        # paced at 2x real time: the sticks are sent on the wall clock
+        with MavlinkFlight(tmp_path, 31, initial_state=AIRBORNE_10M, speed=2.0) as m:
+            m.wait_sim(1.0, each=lambda: m.manual(0, 0, 500, 0))
+            m.manual(0, 0, 500, 0)
+            assert m.set_mode("position") == ACCEPTED
+            m.wait_sim(7.0, each=lambda: m.manual(143, 0, 500, 0))   # 143/1000·35° = 5°
+            release = m.sim_s
+            m.wait_sim(14.0, each=lambda: m.manual(0, 0, 500, 0))
+        t, p, v = truth_arrays(m.plant.truth())
+        k = t <= 14.0
+        check_operator_4_2(t[k], p[k], v[k], release_s=release)
+        return
+    f = UdpFlight(tmp_path, initial_state=AIRBORNE_10M, start_airborne=True)
+    st = {}
+
+    def script(ap):
+        c, t = ap.commander, ap.state.t_s
+        if t >= 1.0 and "mode" not in st:
+            c.manual_control(0, 0, 500, 0)
+            st["mode"] = c.set_mode(FlightMode.POSITION)
+        c.manual_control(143 if 1.0 <= t < 7.0 else 0, 0, 500, 0)
+
+    a = f.run(14.0, script)
+    assert st["mode"].ok
+    check_operator_4_2(a["t"], a["x"][:, :3], a["x"][:, 3:6])
+    assert set(a["sp_mode"][(a["t"] > 1.5) & (a["t"] < 7.0)]) == {"operator"}
+
+
+# --- the paper's §4.3 automatic test ----------------------------------------------------------
+def check_profile_4_3(t, p, v):
+    """Speeds in the cruise parts after each transition within 5 %; the stop overshoot."""
+    leg1 = (p[:, 0] > 3.0) & (p[:, 0] < 8.0)
+    leg2 = (p[:, 0] > 16.0) & (p[:, 0] < 27.0)
+    e1 = np.max(np.abs(v[leg1, 0] - 1.0)) / 1.0
+    e2 = np.max(np.abs(v[leg2, 0] - 2.0)) / 2.0
+    ez = np.max(np.abs(-v[leg2, 2] - 1.0)) / 1.0
+    overshoot = p[:, 0].max() - 30.0
+    assert e1 < 0.05 and e2 < 0.05 and ez < 0.05, (e1, e2, ez)
+    assert overshoot < 0.5
+    assert np.linalg.norm(p[-1] - [30.0, 0.0, -20.0]) < 0.1
+    print(f"\n§4.3: 1 m/s leg {e1:.2%}, 2 m/s leg {e2:.2%}, climb {ez:.2%}, overshoot "
+          f"{overshoot * 100:.1f} cm, end {np.linalg.norm(p[-1] - [30.0, 0.0, -20.0]) * 100:.1f} cm")
+    return e1, e2, ez, overshoot
+
+
+def test_automatic_mode_paper_4_3(tmp_path):
+    if MAVLINK:
+        with MavlinkFlight(tmp_path, 32, initial_state=AIRBORNE_10M) as m:
+            m.wait("HOME_POSITION", 60)                    # global items need home
+            assert m.upload_mission(paper_4_3_items()) == mavlink.MAV_MISSION_ACCEPTED
+            m.wait_sim(1.0)
+            assert m.set_mode("mission") == ACCEPTED
+            m.wait_sim(29.0)
+            m.wait("MISSION_ITEM_REACHED", 10.0, lambda r: r.seq == 3)
+        assert m.reached == [1, 3]
+        check_profile_4_3(*truth_arrays(m.plant.truth()))
+        return
+    f = UdpFlight(tmp_path, initial_state=AIRBORNE_10M, start_airborne=True)
+    f.cmd.missions.replace(MissionType.MISSION, paper_4_3_items())
+    reached = []
+    f.cmd.missions.on_reached.append(reached.append)
+    st = {}
+
+    def script(ap):
+        if ap.state.t_s >= 1.0 and "go" not in st:
+            st["go"] = ap.commander.start_mission()
+
+    a = f.run(28.0, script)
+    assert st["go"].ok and reached == [1, 3]
+    check_profile_4_3(a["t"], a["x"][:, :3], a["x"][:, 3:6])
+
+
+def test_automatic_mode_paper_4_3_with_the_estimator(tmp_path):
+    """The same profile flown on the EKF with the default sensor noise, from the ground
+    (the estimate must converge before arming).  Stated tolerances: speed within 10 % of
+    the profile in the cruise parts (true velocity); the stop point (in the autopilot's
+    frame) not overshot by the estimate by more than 0.5 m, and held within 0.2 m; the
+    true end point within 2 m of the waypoint (the GPS's wandering error, σ 0.5 m
+    horizontal and 1 m vertical with a 60 s correlation time, is not observable)."""
+    f = UdpFlight(tmp_path, estimator="ekf")
+    items = [MissionItem(0, 6, 22, 0, 0, 0, NAN, 0, 0, 10.0)] + [
+        MissionItem(it.seq + 1, it.frame, it.command, it.param1, it.param2, it.param3,
+                    it.param4, it.x, it.y, it.z) for it in paper_4_3_items()]
+    f.cmd.missions.replace(MissionType.MISSION, items)
+    st = {}
+
+    def script(ap):
+        if "arm" not in st and ap.source.ready() and ap.home() is not None:
+            st["go"] = ap.commander.start_mission()
+            st["arm"] = ap.commander.arm()
+
+    def settled(ap):            # 5 s of hold after the mission
+        if ap.commander.runner.finished and "done" not in st:
+            st["done"] = ap.state.t_s
+        return "done" in st and ap.state.t_s > st["done"] + 5.0
+
+    a = f.run(80.0, script, stop=settled)
+    assert st["go"].ok and st["arm"].ok
+    assert f.cmd.runner.finished
+    est, x = a["est"], a["x"]
+    # the stop point as the autopilot sees it: the waypoint in its NED frame, whose origin
+    # (the estimator's home) carries the first GPS fix's error
+    stop = a["ref"][-1]
+    leg1 = (est[:, 0] > 3.0) & (est[:, 0] < 8.0)
+    leg2 = (est[:, 0] > 16.0) & (est[:, 0] < 27.0)
+    e1 = np.max(np.abs(x[leg1, 3] - 1.0))
+    e2 = np.max(np.abs(x[leg2, 3] - 2.0)) / 2.0
+    ez = np.max(np.abs(-x[leg2, 5] - 1.0))
+    overshoot = est[:, 0].max() - stop[0]
+    assert e1 < 0.1 and e2 < 0.1 and ez < 0.1, (e1, e2, ez)
+    assert overshoot < 0.5
+    print(f"\n§4.3 EKF: 1 m/s leg {e1:.2%}, 2 m/s leg {e2:.2%}, climb {ez:.2%}, overshoot "
+          f"{overshoot * 100:.1f} cm (estimate), held {np.linalg.norm(est[-1, :3] - stop) * 100:.1f}"
+          f" cm, true end {np.linalg.norm(x[-1, :3] - [30.0, 0.0, -20.0]):.2f} m off")
+    assert np.linalg.norm(stop - [30.0, 0.0, -20.0]) < 1.5
+    assert np.linalg.norm(est[-1, :3] - stop) < 0.2
+    assert np.linalg.norm(x[-1, :3] - [30.0, 0.0, -20.0]) < 2.0
+
+
+# --- a mission from the ground through Return -------------------------------------------------
+def test_four_waypoint_mission_return_lands_home_and_disarms(tmp_path):
+    if MAVLINK:
+        with MavlinkFlight(tmp_path, 33) as m:
+            m.wait("HOME_POSITION", 60)
+            assert m.upload_mission(square_items()) == mavlink.MAV_MISSION_ACCEPTED
+            m.wait_sim(1.0)
+            assert m.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+            assert m.command(mavlink.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
+            m.wait("HEARTBEAT", 200, lambda h: h.get_srcComponent() == 1 and m.sim_s > 10 and
+                   not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        t, p, v = truth_arrays(m.plant.truth())
+        assert m.reached == [0, 1, 2, 3, 4, 5]
+        armed = m.control()["armed"]
+        assert armed.max() == 1.0 and armed[-1] == 0.0                # disarmed by itself
+    else:
+        f = UdpFlight(tmp_path)
+        f.cmd.missions.replace(MissionType.MISSION, square_items())
+        reached = []
+        f.cmd.missions.on_reached.append(reached.append)
+        st = {}
+
+        def script(ap):
+            c = ap.commander
+            if "arm" not in st and ap.source.ready() and ap.home() is not None:
+                st["go"] = c.start_mission()
+                st["arm"] = c.arm()
+
+        a = f.run(90.0, script, stop=lambda ap: "arm" in st and not ap.flight.armed)
+        assert st["go"].ok and st["arm"].ok
+        assert not a["armed"][-1], "did not disarm by itself"
+        assert reached == [0, 1, 2, 3, 4, 5]
+        p = a["x"][:, :3]
+    assert np.hypot(p[-1, 0], p[-1, 1]) < 1.0                      # within 1 m of home
+    assert p[:, 2].min() < -4.5                                      # it did fly
+    print(f"\nmission: landed {np.hypot(p[-1, 0], p[-1, 1]) * 100:.1f} cm from home")
+
+
+def check_helix(t, p, turning):
+    r = np.hypot(p[turning, 0] - 10.0, p[turning, 1])
+    assert np.max(np.abs(r - 5.0)) < 0.5
+    assert p[turning][-1, 2] == pytest.approx(-16.0, abs=0.1)
+    bearing = np.unwrap(np.arctan2(p[turning, 1], p[turning, 0] - 10.0))
+    assert bearing[-1] - bearing[0] == pytest.approx(4 * math.pi, abs=0.15)
+    print(f"\nhelix: radius error max {np.max(np.abs(r - 5.0)) * 100:.1f} cm, end height "
+          f"{-p[turning][-1, 2]:.2f} m, turns {(bearing[-1] - bearing[0]) / (2 * math.pi):.3f}")
+    return np.max(np.abs(r - 5.0))
+
+
+def test_loiter_turns_helix(tmp_path):
+    if MAVLINK:
+        with MavlinkFlight(tmp_path, 34, initial_state=AIRBORNE_10M) as m:
+            m.wait("HOME_POSITION", 60)
+            assert m.upload_mission(helix_items()) == mavlink.MAV_MISSION_ACCEPTED
+            m.wait_sim(0.5)
+            assert m.set_mode("mission") == ACCEPTED
+            m.wait_sim(44.0)
+        t, p, v = truth_arrays(m.plant.truth())
+        speed = np.linalg.norm(v, axis=1)
+        # the turns: from the stop at the circle's entry point (5, 0) to the end
+        t_entry = first_time(t, (np.hypot(p[:, 0] - 5.0, p[:, 1]) < 0.3) & (speed < 0.05))
+        check_helix(t, p, t > t_entry)
+        return
+    f = UdpFlight(tmp_path, initial_state=AIRBORNE_10M, start_airborne=True)
+    f.cmd.missions.replace(MissionType.MISSION, helix_items())
+    names = []
+    st = {}
+
+    def script(ap):
+        if ap.state.t_s >= 0.5 and "go" not in st:
+            st["go"] = ap.commander.start_mission()
+        names.append(ap.flight.step.name if ap.flight.step else "")
+
+    a = f.run(44.0, script)
+    check_helix(a["t"], a["x"][:, :3], np.array(names) == "mission: loiter turns")
+
+
+# --- failsafes, triggered in the plant or on the link ------------------------------------------------
+def test_gps_failure_lands_in_place_and_disarms(tmp_path):
+    start = {"position_ned_m": [2.0, 1.0, -4.0], "airborne": True}
+    delay = DEFAULTS["COM_POS_FS_DELAY"]
+    if MAVLINK:
+        with MavlinkFlight(tmp_path, 35, initial_state=start) as m:
+            m.wait_sim(1.0)
+            assert m.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SENSOR_GPS,
+                             mavlink.FAILURE_TYPE_OFF, 0) == ACCEPTED
+            m.wait("HEARTBEAT", 120, lambda h: h.get_srcComponent() == 1 and m.sim_s > 3 and
+                   not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        t_inject = m.plant_event_time("gps failure: off")
+        ctl = m.control()
+        t_land = first_time(ctl["t_s"], (ctl["t_s"] > t_inject) & (ctl["mode"] == LQR_OPERATOR))
+        armed = ctl["armed"]
+        p_end = truth_arrays(m.plant.truth())[1][-1]
+        assert any("GPS lost" in s for s in m.texts)
+    else:
+        f = UdpFlight(tmp_path, initial_state=start, start_airborne=True)
+        st = {}
+
+        def script(ap):
+            if ap.state.t_s >= 1.0 and "inject" not in st:
+                st["inject"] = ap.state.t_s
+                to_plant(f.plant.port, ap.hil.mav.command_long_encode(
+                    1, 25, mavlink.MAV_CMD_INJECT_FAILURE, 0, mavlink.FAILURE_UNIT_SENSOR_GPS,
+                    mavlink.FAILURE_TYPE_OFF, 0, 0, 0, 0, 0))
+
+        a = f.run(20.0, script, stop=lambda ap: "inject" in st and not ap.flight.armed)
+        t_inject = st["inject"]
+        t_land = first_time(a["t"], a["mode"] == "land")
+        armed = a["armed"]
+        p_end = a["x"][-1, :3]
+    assert t_land is not None and t_land - t_inject <= delay + 1.0   # GPS at 10 Hz, then delay
+    print(f"\nGPS loss: land after {t_land - t_inject:.3f} s (timeout {delay:g} s), landed "
+          f"{np.hypot(p_end[0] - 2.0, p_end[1] - 1.0) * 100:.1f} cm from the spot")
+    assert armed[-1] == 0                                            # landed, disarmed itself
+    assert np.hypot(p_end[0] - 2.0, p_end[1] - 1.0) < 0.5             # in place
+
+
+def test_battery_low_returns(tmp_path):
+    start = {"position_ned_m": [5.0, 0.0, -5.0], "airborne": True}
+    if MAVLINK:
+        with MavlinkFlight(tmp_path, 36, initial_state=start) as m:
+            m.wait_sim(1.0)
+            # the plant's SIM_BAT_SOC, routed through the autopilot to the plant component
+            m.link.mav.param_set_send(1 + m.instance, 25, b"SIM_BAT_SOC", 0.12,
+                                      mavlink.MAV_PARAM_TYPE_REAL32)
+            m.wait_sim(4.0)
+        t_set = m.plant_event_time("SIM_BAT_SOC")
+        ctl = m.control()
+        # Return starts with the climb to RTL_RETURN_ALT: hover → automatic
+        t_ret = first_time(ctl["t_s"], (ctl["t_s"] > t_set) & (ctl["mode"] == LQR_AUTOMATIC))
+        assert any("battery low" in s for s in m.texts)
+    else:
+        f = UdpFlight(tmp_path, initial_state=start, start_airborne=True)
+        st = {}
+
+        def script(ap):
+            if ap.state.t_s >= 1.0 and "soc" not in st:
+                st["soc"] = ap.state.t_s
+                to_plant(f.plant.port, ap.hil.mav.param_set_encode(
+                    1, 25, b"SIM_BAT_SOC", 0.12, mavlink.MAV_PARAM_TYPE_REAL32))
+
+        a = f.run(4.0, script)
+        t_set = st["soc"]
+        t_ret = first_time(a["t"], a["mode"] == "return")
+        assert any("battery low" in s for _, s in f.cmd.announcements)
+    assert t_ret is not None and t_ret - t_set <= 1.0                # BATTERY_STATUS at 10 Hz
+    print(f"\nbattery low: return after {t_ret - t_set:.3f} s")
+
+
+def test_ground_station_heartbeat_loss_returns(tmp_path):
+    start = {"position_ned_m": [5.0, 0.0, -5.0], "airborne": True}
+    timeout = 3.0
+    if MAVLINK:
+        # real time: the ground station's heartbeats and the face's loss detection are
+        # wall-clock things; at 1x both clocks agree
+        with MavlinkFlight(tmp_path, 37, initial_state=start, speed=1.0) as m:
+            m.link.mav.param_set_send(1 + m.instance, 1, b"COM_DL_LOSS_T", timeout,
+                                      mavlink.MAV_PARAM_TYPE_REAL32)
+            m.wait_sim(2.0)
+            m.send_heartbeats = False
+            t_stop = m.sim_s
+            m.wait_sim(t_stop + timeout + 2.0)
+        ctl = m.control()
+        t_ret = first_time(ctl["t_s"], (ctl["t_s"] > t_stop) & (ctl["mode"] == LQR_AUTOMATIC))
+        assert any("ground station" in s for s in m.texts)
+    else:
+        f = UdpFlight(tmp_path, initial_state=start, start_airborne=True)
+        f.cmd.set_param_override("COM_DL_LOSS_T", timeout)
+        t_stop = 2.0
+
+        def script(ap):
+            if ap.state.t_s < t_stop:
+                ap.commander.gcs_link(seen=True)
+
+        a = f.run(t_stop + timeout + 2.0, script)
+        t_ret = first_time(a["t"], a["mode"] == "return")
+    assert t_ret is not None and t_stop + timeout - 0.3 < t_ret <= t_stop + timeout + 1.0
+    print(f"\nGCS loss: return {t_ret - t_stop:.3f} s after the last heartbeat (timeout "
+          f"{timeout:g} s)")
+
+
+def test_arming_refused_with_a_reason(tmp_path):
+    if MAVLINK:
+        with MavlinkFlight(tmp_path, 38) as m:
+            m.wait_sim(0.5)
+            m.link.mav.param_set_send(1 + m.instance, 25, b"SIM_BAT_SOC", 0.1,
+                                      mavlink.MAV_PARAM_TYPE_REAL32)
+            m.wait_sim(2.0)
+            assert m.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != ACCEPTED
+            m.wait("STATUSTEXT", 10, lambda s: "Arming denied" in s.text)
+        assert any("Arming denied" in s and "battery" in s for s in m.texts)
+        return
+    f = UdpFlight(tmp_path)
+    st = {}
+
+    def script(ap):
+        t = ap.state.t_s
+        if t >= 0.5 and "soc" not in st:
+            st["soc"] = True
+            to_plant(f.plant.port, ap.hil.mav.param_set_encode(
+                1, 25, b"SIM_BAT_SOC", 0.1, mavlink.MAV_PARAM_TYPE_REAL32))
+        if t >= 2.0 and "arm" not in st:
+            st["arm"] = ap.commander.arm()
+
+    f.run(2.1, script)
+    assert not st["arm"].ok and "battery" in st["arm"].reason
+    assert any(s.startswith("Arming denied") and "battery" in s for _, s in f.cmd.announcements)
