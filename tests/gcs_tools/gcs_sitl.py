@@ -1,0 +1,63 @@
+"""`quadsitl up --lockstep` in the background, for the ground tools' end-to-end tests."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+class Up:
+    """One `quadsitl up` process (plant + autopilot per vehicle), stopped by its pid."""
+
+    def __init__(self, run_dir: Path, *args: str, state_dir: Path | None = None):
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.out_path = self.run_dir.parent / f"{self.run_dir.name}-up.out"
+        env = dict(os.environ, PYTHONPATH=str(REPO))
+        if state_dir is not None:
+            env["QUADSITL_STATE_DIR"] = str(state_dir)    # never the user's parameters
+        self.argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep",
+                     "--run-dir", str(self.run_dir), *args]
+        self.out = open(self.out_path, "w")
+        self.proc = subprocess.Popen(self.argv, stdout=self.out, stderr=subprocess.STDOUT,
+                                     env=env, cwd=REPO)
+
+    def text(self) -> str:
+        return self.out_path.read_text()
+
+    def wait_up(self, timeout: float = 240.0) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            text = self.text()
+            if "Ctrl-C stops everything." in text:
+                return text
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.2)
+        self.stop()
+        logs = "\n".join(f"--- {p}\n{p.read_text()[-2000:]}"
+                         for p in sorted(self.run_dir.rglob("*.log")))
+        raise AssertionError(f"quadsitl up did not come up:\n{self.text()}\n{logs}")
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.out.close()
+        return self.proc.returncode
+
+
+def is_png(path: Path, min_bytes: int = 10_000) -> bool:
+    data = Path(path).read_bytes()
+    return data[:8] == PNG_SIGNATURE and len(data) >= min_bytes
