@@ -77,7 +77,7 @@ def _subcommand_modules():
     import importlib
     names = ["sitl.cli", "autopilot.cli", "autopilot.run", "gcs_tools.launcher", "gcs_tools.plots",
              "gcs_tools.mission", "gcs_tools.fly", "gcs_tools.monitor", "gcs_tools.joystick",
-             "gcs_tools.params"]
+             "gcs_tools.params", "gcs_tools.scenarios"]
     modules = []
     for name in names:
         try:

@@ -238,11 +238,11 @@ def register(sub) -> None:
     p.add_argument("--design-vehicle", metavar="FILE",
                    help="vehicle file the controller is designed on (default: --vehicle)")
     p.add_argument("--variant", choices=("extended", "no_gyro", "simple_thrust"))
-    clock = p.add_mutually_exclusive_group()
-    clock.add_argument("--lockstep", action="store_true",
-                       help="lockstep: the plant waits for the autopilot each frame")
-    clock.add_argument("--speed", type=float, default=None, metavar="F",
-                       help="speed factor against the wall clock")
+    p.add_argument("--lockstep", action="store_true",
+                   help="lockstep: the plant waits for the autopilot each frame (as fast as "
+                        "both go, or paced by --speed)")
+    p.add_argument("--speed", type=float, default=None, metavar="F",
+                   help="speed factor against the wall clock (real time: 1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--instance", type=int, default=0, metavar="N",
                    help="first instance number (ports and system id offset)")

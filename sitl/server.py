@@ -377,6 +377,12 @@ class PlantServer:
         while self.running:
             if plant.time_us >= self._duration_us:
                 return "duration reached"
+            pause_at = self.params.values["SIM_PAUSE_AT"]
+            if 0.0 <= pause_at <= plant.time_s:
+                # held by SIM_PAUSE_AT: serve parameters and commands, advance nothing
+                self._poll(0.02)
+                wall0, t0 = time.monotonic(), plant.time_s      # pacing restarts after it
+                continue
             self._frame_bytes = self._encode_frame()
             self._sent_at = -math.inf
             while self.running and self.answered_us != plant.time_us:

@@ -62,6 +62,10 @@ PARAMS = [
                                                  "values)", read_only=True),
     SimParam("SIM_RESEND", 0.0, 0.0, 1e12, "-", "lockstep frames resent after a timeout",
              read_only=True),
+    SimParam("SIM_PAUSE_AT", -1.0, -1.0, 1e7, "s", "lockstep: hold the simulation at this "
+                                                   "simulated time until set to -1, so a "
+                                                   "script can change its inputs at an exact "
+                                                   "time"),
     SimParam("SIM_TIME", 0.0, 0.0, 1e12, "s", "simulated time", read_only=True),
 ]
 BY_NAME = {p.name: p for p in PARAMS}
