@@ -40,16 +40,10 @@ class _Sticks:
             self.s.manual(x=self.x, z=500)
             self._last = now
 
-    def hold_until(self, t_s: float) -> None:
-        self.s.wait_until(t_s, every=self)
-
-    def set_at(self, t_s: float, x: float) -> None:
-        """Move the pitch stick to ``x`` at exactly ``t_s`` of simulated time."""
-        def move():
-            self.x = x
-            for _ in range(3):
-                self.s.manual(x=x, z=500)
-        self.s.at_exactly(t_s, move, keep_alive=self)
+    def move(self, x: float) -> None:
+        self.x = x
+        for _ in range(3):
+            self.s.manual(x=x, z=500)
 
 
 def _home(s: Session) -> tuple[float, float, float]:
@@ -151,12 +145,16 @@ def _operator_run(run_dir: Path, estimator: str, variant: str | None,
         if not z_integral:
             s.set_param("QS_OP_ZINT", 0.0)
         sticks = _Sticks(s)
-        sticks.hold_until(0.5)
+        t_held = s.hold()                           # every input below acts on an exact frame
+        sticks.move(0.0)
         s.set_mode("position")
-        t0 = 2.0
-        sticks.set_at(t0, 1000.0)                   # cyclic forward at exactly t0 ...
-        sticks.set_at(t0 + 6.0, 0.0)                # ... released ("stop") 6 s later
-        sticks.hold_until(t0 + 14.0)
+        t0 = math.ceil(t_held) + 1.0
+        s.run_to(t0, keep_alive=sticks)
+        sticks.move(1000.0)                         # cyclic forward at exactly t0 ...
+        s.run_to(t0 + 6.0, keep_alive=sticks)
+        sticks.move(0.0)                            # ... released ("stop") 6 s later
+        s.run_to(t0 + 14.0, keep_alive=sticks)
+        s.release()
     return {"truth": s.truth(), "control": s.control(), "t0": t0}
 
 

@@ -201,22 +201,32 @@ class Session:
                         return m.param_value
         raise ScenarioError(f"no PARAM_VALUE for {name}")
 
-    def at_exactly(self, t_s: float, action, keep_alive=None) -> None:
-        """Run ``action()`` with the simulation held at ``t_s`` (the plant's SIM_PAUSE_AT).
+    # --- exact timing in lockstep (the plant's SIM_PAUSE_AT) ------------------------------
+    def sim_time(self) -> float:
+        return self.read_param("SIM_TIME", PLANT_COMPONENT)
 
-        In lockstep the plant stops before the frame at ``t_s``; inputs sent now (sticks,
-        commands) are in force from exactly that frame, whatever the wall clock did, so
-        runs are reproducible.  ``keep_alive()`` is called while waiting (stick streams).
+    def hold(self) -> float:
+        """Hold the simulation where it is now; returns that simulated time.
+
+        While held, inputs sent to the vehicle (parameters, modes, sticks) are taken in
+        and act from the next frame, whatever the wall clock does: scripted runs are
+        reproducible.
         """
+        self.set_sim("SIM_PAUSE_AT", 0.0)
+        return self.sim_time()
+
+    def run_to(self, t_s: float, keep_alive=None) -> None:
+        """Let the held simulation run to exactly ``t_s`` and hold it there."""
         self.set_sim("SIM_PAUSE_AT", t_s)
         deadline = time.monotonic() + 600.0
-        while self.read_param("SIM_TIME", PLANT_COMPONENT) < t_s - 1e-9:
+        while self.sim_time() < t_s - 1e-9:
             if keep_alive is not None:
                 keep_alive()
             self.pump(0.01)
             if time.monotonic() > deadline:
                 raise ScenarioError(f"the simulation did not reach {t_s} s")
-        action()
+
+    def release(self) -> None:
         self.set_sim("SIM_PAUSE_AT", -1.0)
 
     def manual(self, x: float = 0.0, y: float = 0.0, z: float = 500.0, r: float = 0.0) -> None:

@@ -1,0 +1,108 @@
+"""The paper's experiments (issue 8): each scenario on the real two-process SITL.
+
+Every scenario starts ``quadsitl up --lockstep`` and flies through MAVLink only;
+these tests assert each of the paper's claims with the tolerance the scenario
+states (gcs_tools/scenarios/paper.py).  A claim that does not hold on our model
+is marked as such here, with the reason, and is never tuned away: the strict
+xfail turns red the day it starts to hold.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from gcs_tools.scenarios import run_one
+
+pytestmark = pytest.mark.slow
+
+
+def _claims(result) -> dict:
+    return {c.text: c for c in result.claims}
+
+
+def _run(tmp_path_factory, name):
+    out = tmp_path_factory.mktemp(name.replace("-", "_"))
+    result = run_one(name, out, "truth", None)
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["scenario"] == name and len(doc["claims"]) == len(result.claims)
+    for fig in result.figures:
+        data = fig.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    return result
+
+
+def assert_holds(result, *texts):
+    claims = _claims(result)
+    for text in texts:
+        c = claims[text]
+        assert c.holds, f"{result.name}: {c.text}: paper {c.paper}; ours {c.ours}"
+
+
+def test_hover_misalignment(tmp_path_factory):
+    r = _run(tmp_path_factory, "hover-misalignment")
+    assert_holds(r, "attitude stabilized (within 1°)", "position stabilized, spot held at 6 s",
+                 "largest excursion during recovery")
+    assert r.metrics["attitude_within_1deg_s"] <= 2.0
+    assert r.metrics["distance_at_6s_m"] < 0.05
+
+
+def test_operator_forward(tmp_path_factory):
+    r = _run(tmp_path_factory, "operator-forward")
+    assert_holds(r, "sideways drift Y under cyclic-only flight", "distance travelled in the 6 s",
+                 "excess-power climb at the transition", "stop: brakes to a hover after release",
+                 "without the z integral Z rises in forward flight",
+                 "the z integral removes the steady height error of forward flight")
+    assert r.metrics["max_abs_y_m"] < 5e-3
+
+
+def test_automatic_profile(tmp_path_factory):
+    r = _run(tmp_path_factory, "automatic-profile")
+    assert_holds(r, "1 m/s segment", "2 m/s segment with 1 m/s climb",
+                 "stop at 30 m without significant overshoot")
+    assert r.metrics["overshoot_m"] < 0.5
+
+
+def test_spiral(tmp_path_factory):
+    r = _run(tmp_path_factory, "spiral")
+    assert_holds(r, "one working point serves every leg", "reference frame yawed in 60° steps",
+                 "an alpha-helix approximated")
+
+
+def test_actuators(tmp_path_factory):
+    r = _run(tmp_path_factory, "actuators")
+    assert_holds(r, "after transients voltages, speeds, currents constant",
+                 "no bang-bang control")
+
+
+def test_model_comparison(tmp_path_factory):
+    r = _run(tmp_path_factory, "model-comparison")
+    assert_holds(r, "no-gyro ≈ extended", "rotor speeds in the hover-to-forward transition")
+    # the reference implementation's numbers (MODEL.md §8): Ω falls 361 → 350 (extended)
+    # and rises to 362.3 (simple_thrust)
+    assert r.metrics["extended: omega_at_6s"] == pytest.approx(350.0, abs=1.5)
+    assert r.metrics["simple_thrust: omega_at_6s"] == pytest.approx(362.3, abs=1.0)
+
+
+@pytest.fixture(scope="module")
+def gust_hover(tmp_path_factory):
+    return _run(tmp_path_factory, "gust-hover")
+
+
+def test_gust_hover(gust_hover):
+    assert_holds(gust_hover, "gust 3.5 m/s in X and 3 m/s in Y, 5 s rise",
+                 "Z moves although the gust is horizontal")
+
+
+@pytest.mark.xfail(strict=True, reason="the hover LQR has no position integral (MODEL.md §8): "
+                   "the held 4.6 m/s gust leaves a steady ~1 m offset, beyond the 0.5 m we "
+                   "take for 'spot held'")
+def test_gust_hover_spot_held(gust_hover):
+    assert_holds(gust_hover, "spot held")
+
+
+def test_gust_trajectory(tmp_path_factory):
+    r = _run(tmp_path_factory, "gust-trajectory")
+    assert_holds(r, "2 m/s segment with 1 m/s climb against the gust",
+                 "the stop is followed against the gust")
