@@ -73,23 +73,34 @@ class MavSocket:
             yield self.decode(data), addr
 
     def parse(self, data: bytes) -> list:
-        mav = self.mav
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-        errors = mav.total_receive_errors
-        try:
-            msgs = mav.parse_buffer(data) or []
-        except Exception:                  # garbage must never stop the vehicle
-            msgs = []
-            self.bad_frames += 1
-        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
-        self.bad_frames += len(msgs) - len(good) + mav.total_receive_errors - errors
-        if mav.buf_len() > 0:
-            self.bad_frames += 1
-        mav.buf = bytearray()
-        mav.buf_index = 0
+        good, bad = parse_datagram(self.mav, data)
+        self.bad_frames += bad
         return good
+
+
+def parse_datagram(mav, data: bytes) -> tuple[list, int]:
+    """Decode one datagram on its own with pymavlink's parser ``mav``.
+
+    Returns the good messages and the number of bad frames (CRC errors,
+    garbage, a truncated tail); the parser keeps nothing for the next datagram.
+    """
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    errors = mav.total_receive_errors
+    bad = 0
+    try:
+        msgs = mav.parse_buffer(data) or []
+    except Exception:                      # garbage must never stop the vehicle
+        msgs = []
+        bad += 1
+    good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+    bad += len(msgs) - len(good) + mav.total_receive_errors - errors
+    if mav.buf_len() > 0:
+        bad += 1
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    return good, bad
 
 
 class FrameDecoder:

@@ -27,6 +27,8 @@ import socket
 
 from pymavlink.dialects.v20 import all as mavlink
 
+from ..mavlink_io import parse_datagram
+
 log = logging.getLogger(__name__)
 
 PEER_TIMEOUT_S = 30.0
@@ -111,26 +113,12 @@ class GcsLink:
         self.counters.deferred += 1
 
     def parse(self, data: bytes) -> list:
-        mav = self.rx
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-        errors = mav.total_receive_errors
-        try:
-            msgs = mav.parse_buffer(data) or []
-        except Exception:                      # noqa: BLE001 - garbage never stops the vehicle
-            msgs = []
-            self.counters.bad_frames += 1
+        msgs, bad = parse_datagram(self.rx, data)
         c = self.counters
-        c.bad_frames += mav.total_receive_errors - errors + (1 if mav.buf_len() > 0 else 0)
-        mav.buf = bytearray()
-        mav.buf_index = 0
+        c.bad_frames += bad
         good = []
         for m in msgs:
             kind = m.get_type()
-            if kind == "BAD_DATA":
-                c.bad_frames += 1
-                continue
             if self.tlog is not None:
                 self.tlog.write(bytes(m.get_msgbuf()))
             if kind.startswith("UNKNOWN_"):

@@ -29,11 +29,17 @@ DESCRIPTIONS = {
 }
 
 
-def run_one(name: str, out: Path, estimator: str, variant: str | None):
+def run_one(name: str, out: Path, estimator: str, variant: str | None,
+            drop_logs: bool = False):
+    import shutil
+
     from .paper import SCENARIOS
     out.mkdir(parents=True, exist_ok=True)
     result = SCENARIOS[name](out, estimator=estimator, variant=variant)
     result.write(out)
+    if drop_logs:                    # keep figures and metrics only (docs/)
+        for run_dir in out.glob("run*"):
+            shutil.rmtree(run_dir, ignore_errors=True)
     return result
 
 
@@ -58,8 +64,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
             print(f"[{bar}] {k}/{len(names)} {name} ...", flush=True)
         t0 = time.monotonic()
         try:
-            result = run_one(name, out / name if len(names) > 1 or args.output else out,
-                             args.estimator, args.variant)
+            result = run_one(name, out / name, args.estimator, args.variant, args.drop_logs)
         except ScenarioError as exc:
             raise UserError(f"{name}: {exc}") from None
         results.append(result)
@@ -84,6 +89,8 @@ def register(sub) -> None:
                    help="truth: full state measured, as the paper; ekf: the simulated sensors")
     p.add_argument("--variant", choices=("extended", "no_gyro", "simple_thrust"),
                    help="plant model variant (default: the vehicle file's)")
+    p.add_argument("--drop-logs", action="store_true",
+                   help="delete each run's logs afterwards, keep figures and metrics")
     p.set_defaults(func=_cmd_scenario)
 
 

@@ -348,11 +348,13 @@ def spiral(out: Path, estimator: str = "truth", variant: str | None = None) -> R
                      heading_off_60deg_grid_deg=float(np.max(off_grid)),
                      radius_min_m=float(np.min(rad[in_spiral])), radius_max_m=float(np.max(rad[in_spiral])),
                      rise_m=rise)
-    lo, hi = r.metrics["cruise_working_point_m_s"]
+    bins = np.round(((headings + 360.0) % 360.0) / 60.0) % 6
+    per_heading = [float(np.median(speeds[cruise][bins == b])) for b in distinct]
+    r.metrics["cruise_working_point_per_heading_m_s"] = per_heading
     r.claim("one working point serves every leg", "one working point",
-            f"V = {lo:.3f}–{hi:.3f} m/s on all six headings "
-            f"({r.metrics['cruise_fraction'] * 100:.0f} % of the flight; ramps at the corners)",
-            hi - lo < 0.05 and len(distinct) == 6)
+            f"V = {min(per_heading):.3f}–{max(per_heading):.3f} m/s (median per heading) on "
+            f"all {len(per_heading)} headings; ramps only at the corners",
+            len(per_heading) == 6 and max(abs(v - speed) for v in per_heading) < 0.01)
     r.claim("reference frame yawed in 60° steps", "60° at intervals",
             f"{len(distinct)} headings, within {r.metrics['heading_off_60deg_grid_deg']:.2f}° "
             f"of the 60° grid", len(distinct) == 6
@@ -470,7 +472,7 @@ def gust_hover(out: Path, estimator: str = "truth", variant: str | None = None) 
             f"{m['final_horizontal_m']:.3f} m at the end", m["max_horizontal_m"] < 0.5,
             "hover mode has no integral: a steady offset remains under a held gust")
     r.claim("Z moves although the gust is horizontal", "Z moves (Fig. 15)",
-            f"|ΔZ| up to {m['max_abs_dz_m'] * 100:.1f} cm", m["max_abs_dz_m"] > 0.005)
+            f"Z moves by up to {m['max_abs_dz_m'] * 100:.1f} cm", m["max_abs_dz_m"] > 0.005)
     r.figures.append(panels(out / "fig15_gust_hover.png", "Fig. 15 — hover in a gust", t,
                             [("X (m)", [("x", log["p_n_m"])]), ("Y (m)", [("y", log["p_e_m"])]),
                              ("Z (m)", [("z", log["p_d_m"])]),

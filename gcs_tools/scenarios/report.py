@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -138,8 +139,7 @@ def write_report(results: list, out: Path) -> Path:
     for r in results:
         lines += [f"## {r.name} ({r.paper_ref})", ""]
         for f in r.figures:
-            rel = Path(f).relative_to(out) if Path(f).is_absolute() and out in Path(f).parents \
-                else Path(f)
+            rel = Path(os.path.relpath(Path(f).resolve(), Path(out).resolve()))
             lines.append(f"![{Path(f).stem}]({rel.as_posix()})")
         lines.append("")
     path = out / "report.md"
