@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -11,34 +10,16 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from gcs_tools.scenarios.session import free_instance
+
 REPO = Path(__file__).resolve().parents[2]
-
-
-def _port_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
-
-
-def free_instance(start: int = 20) -> int:
-    """An instance number whose PX4-style ports (4560+i, 18570+i, 14580+i) are all free,
-    so tests never collide with a simulator the user is running."""
-    for i in range(start, start + 200):
-        if all(_port_free(base + i) for base in (4560, 18570, 14580)):
-            return i
-    raise RuntimeError("no free quadsitl instance ports")
 
 
 def run_up(run_dir: Path, duration_s: float, *args: str, initial_state: dict | None = None,
            timeout_s: float = 300.0, instance: int | None = None) -> subprocess.CompletedProcess:
     """``quadsitl up --lockstep --duration D`` to completion; returns the finished process."""
     if instance is None:
-        instance = free_instance()
+        instance = free_instance(start=20)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--duration",
