@@ -28,6 +28,7 @@ from pymavlink.dialects.v20 import all as mavlink
 from .commander import EARTH_RADIUS_M, Commander
 from .control import LqrController
 from .control_log import ControlLog
+from .rotor_filter import RotorSpeedFilter
 from .flight import FlightLogic, FlightParams, Phase, VehicleState
 from .mavlink_io import MavSocket
 
@@ -124,6 +125,7 @@ class Autopilot:
         self.source = TruthSource() if cfg.estimator == "truth" else EkfSource()
         self.truth = self.source if cfg.estimator == "truth" else TruthSource()
         self.use_truth = cfg.estimator == "truth"
+        self.rotor_filter = RotorSpeedFilter(schedule)
         self.omega = np.zeros(4)
         self.v_bus = cfg.v_bus_nominal
         self.last_frame_us = -1
@@ -155,7 +157,10 @@ class Autopilot:
                 # the rotor speed sensor (noisy, MODEL.md §9): the EKF mode's rotor speeds
                 if (not self.use_truth and 0 <= m.index < 4
                         and math.isfinite(m.frequency)):
-                    self.omega[m.index] = max(m.frequency, 0.0) * RPM_TO_RAD_S
+                    self.rotor_filter.correct(m.index, max(m.frequency, 0.0) * RPM_TO_RAD_S)
+                    filtered = self.rotor_filter.value()
+                    if filtered is not None:
+                        self.omega[:] = filtered
             elif kind == "ESC_TELEMETRY_1_TO_4":
                 # the ESCs' exact rotor speeds: the truth mode's, as the paper assumes
                 if self.use_truth:
@@ -197,6 +202,9 @@ class Autopilot:
         if isinstance(self.source, EkfSource):
             self.source.on_sensor(m)
         u = self.control_step(t_us * 1e-6, dt)
+        if not self.use_truth:
+            # the voltages just commanded act until the next frame: predict through them
+            self.rotor_filter.predict(np.minimum(u, self.v_bus), dt)
         self.send_actuators(t_us, u)
         self.commander.update()
         for hook in list(self.frame_hooks):
