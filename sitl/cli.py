@@ -43,6 +43,13 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resend-timeout", type=float, default=0.05, metavar="S",
                    help="lockstep: resend an unanswered sensor frame after S wall seconds "
                         "(default 0.05)")
+    p.add_argument("--disable-sensor", action="append", default=[], metavar="NAME",
+                   choices=("accel", "gyro", "mag", "baro", "gps", "rotor_speed"),
+                   help="leave a sensor out of the messages (repeatable): accel, gyro, mag, "
+                        "baro, gps, rotor_speed")
+    p.add_argument("--noise-scale", type=float, default=None, metavar="K",
+                   help="multiply every sensor's noise by K at start (0: noiseless; the "
+                        "SIM_*_NOISE parameters change them one by one at run time)")
     p.add_argument("--run-dir", metavar="DIR", help="where to write the truth log "
                    "(default runs/plant-<time>)")
 
@@ -83,6 +90,16 @@ def _cmd_plant(args: argparse.Namespace) -> int:
     except OSError as exc:            # Fixed: a busy port printed a traceback, not one line
         from gcs_tools.cli import UserError
         raise UserError(str(exc)) from None
+    for name in args.disable_sensor:
+        plant.sensors.set_enabled(name, False)
+        plant.log_event(f"sensor {name} disabled")
+    if args.noise_scale is not None:
+        for param in ("SIM_ACC_NOISE", "SIM_GYR_NOISE", "SIM_MAG_NOISE", "SIM_BARO_NOISE",
+                      "SIM_GPS_NOISE", "SIM_RPM_NOISE"):
+            ok, reason = server.params.set(param, args.noise_scale)
+            if not ok:
+                from gcs_tools.cli import UserError
+                raise UserError(f"--noise-scale: {reason}")
     install_signal_handlers(server)
     log.info("plant %s (%s) on udp %s:%d, %s, run dir %s", vehicle.name, plant.model.variant,
              cfg.host, cfg.port, "lockstep" if cfg.lockstep else f"{speed:g}x real time",

@@ -186,3 +186,28 @@ def test_initial_attitude_e123_reported_in_state_quaternion_and_odometry(tmp_pat
     measured = np.array([sensor.xmag, sensor.ymag, sensor.zmag])
     assert np.allclose(measured, expected, atol=0.025)
     assert not np.allclose(measured, b_ned, atol=0.05)            # not the level reading
+
+
+def test_disabled_sensor_and_noise_scale_options(tmp_path):
+    """--disable-sensor gps sends no HIL_GPS; --noise-scale 0 makes the accelerometer exact."""
+    import numpy as np
+    from harness import PlantProcess, Responder
+    with PlantProcess(tmp_path, "--lockstep", "--duration", "1.0", "--disable-sensor", "gps",
+                      "--noise-scale", "0") as plant:
+        r = Responder(plant.port)
+        accel = []
+
+        def policy(t, latest):
+            m = latest["HIL_SENSOR"]
+            accel.append((m.xacc, m.yacc, m.zacc))
+            return [0.0] * 4, False
+        r.policy = policy
+        try:
+            r.run(0.9, wall_timeout=60)
+        finally:
+            r.close()
+    assert r.counts.get("HIL_GPS", 0) == 0
+    assert r.counts["HIL_SENSOR"] >= 225
+    a = np.array(accel)
+    # resting on its gear, noiseless: exactly -g on z up to the 1e-3 quantization
+    assert np.max(np.abs(a[:, 2] + 9.81)) < 2e-3 and np.max(np.abs(a[:, :2])) < 2e-3
