@@ -441,7 +441,6 @@ class Estimator:
     # ------------------------------------------------------------------ lifecycle
     def reset(self, keep_home: bool = False) -> None:
         """Forget everything (alignment, biases, position); optionally keep the home."""
-        p = self._prm
         if not keep_home:
             self._home = None
         self._t_imu: float | None = None

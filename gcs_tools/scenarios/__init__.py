@@ -13,7 +13,6 @@ tuned away), 2 for a user error.
 from __future__ import annotations
 
 import argparse
-
 import time
 from pathlib import Path
 

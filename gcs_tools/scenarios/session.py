@@ -77,7 +77,7 @@ class Session:
             path.write_text(yaml.safe_dump(initial_state))
             argv += ["--initial-state", str(path)]
             if hold_heading_deg is not None:
-                argv += [f"--autopilot-arg=--hold-heading", f"--autopilot-arg={hold_heading_deg}"]
+                argv += ["--autopilot-arg=--hold-heading", f"--autopilot-arg={hold_heading_deg}"]
         # parameters this run sets must not persist into the next one (issue 5 persists
         # them per instance): a state directory of the run's own
         for a in (f"--state-dir={self.run_dir / 'state'}", *autopilot_args):
