@@ -25,6 +25,8 @@ import numpy as np
 import yaml
 from pymavlink.dialects.v20 import all as mavlink
 
+from gcs_tools.scenarios.session import free_instance
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -34,26 +36,6 @@ def free_udp_port() -> int:
     port = s.getsockname()[1]
     s.close()
     return port
-
-
-def _port_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
-
-
-def free_instance(start: int) -> int:
-    """The first instance from ``start`` whose ports (plant 4560+i, autopilot 18570+i and
-    14580+i, our API listener 14540+i) are all free: no collision with a running SITL."""
-    for i in range(start, start + 100):
-        if all(_port_free(base + i) for base in (4560, 18570, 14580, 14540)):
-            return i
-    raise RuntimeError("no free quadsitl instance ports")
 
 
 def _env() -> dict:
