@@ -51,6 +51,10 @@ class AutopilotConfig:
     hold_heading_deg: float | None = None     # airborne start: heading to hold (None: current)
     run_dir: Path | None = None               # control log (and the MAVLink face's tlog)
     v_bus_nominal: float = 12.6
+    # after answering a frame, poll for the next one this long before blocking, while
+    # frames come back within it (lockstep: a blocked process wakes 50-100 µs late on a
+    # VM); real-time frames, 4 ms apart, never engage it; 0: always block
+    spin_s: float = 0.0
 
 
 class TruthSource:
@@ -190,6 +194,8 @@ class Autopilot:
 
     def on_frame(self, m) -> None:
         t_us = m.time_usec
+        # the plant answers within the poll window: it runs in lockstep, poll for the next
+        self._partner_fast = time.monotonic() - self._answered_wall < self.cfg.spin_s
         if t_us <= self.last_frame_us:
             # A resent frame (our answer was lost): the same answer again, no new step.
             self.duplicates += 1
@@ -264,6 +270,9 @@ class Autopilot:
         mode = ARMED if self.flight.armed else 0
         msg = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP)
         self.last_answer = self.hil.send(msg, self.plant_addr)
+        self._answered_wall = time.monotonic()
+        if self._partner_fast:
+            self._spin_until = self._answered_wall + self.cfg.spin_s
 
     # --- loop ------------------------------------------------------------------------------
     def say_hello(self) -> None:
@@ -284,8 +293,7 @@ class Autopilot:
                 if self.frames == 0 or now - self._last_frame_wall > 1.0:
                     self.say_hello()
                 hello_at = now
-            readable, _, _ = select.select(socks, [], [], 0.1)
-            for s in readable:
+            for s in self._wait(socks):
                 for msgs, addr in by_fd[s.fileno()].datagrams_pending():
                     handlers[s.fileno()](msgs, addr)
                 if s is self.hil:
@@ -296,4 +304,20 @@ class Autopilot:
         if self.log is not None:
             self.log.close()
 
+    def _wait(self, socks) -> list:
+        """Readable sockets: polled until the spin deadline of the last answer, then
+        blocking for up to 0.1 s (the loop's idle tick)."""
+        if self._spin_until > 0.0:
+            while True:
+                readable = select.select(socks, [], [], 0.0)[0]
+                if readable:
+                    return readable
+                if time.monotonic() >= self._spin_until:
+                    self._spin_until = 0.0
+                    return []             # on_idle runs, then the next wait blocks
+        return select.select(socks, [], [], 0.1)[0]
+
     _last_frame_wall = -math.inf
+    _answered_wall = -math.inf
+    _partner_fast = False
+    _spin_until = 0.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 
 log = logging.getLogger(__name__)
@@ -33,6 +34,10 @@ def add_autopilot_arguments(p: argparse.ArgumentParser) -> None:
                    help="touch PATH once frames flow and the estimate is ready (launchers)")
     p.add_argument("--takeoff", type=float, default=None, metavar="ALT",
                    help="arm and take off to ALT metres as soon as the estimate is ready")
+    p.add_argument("--spin-us", type=float, default=None, metavar="US",
+                   help="after answering a frame, poll for the next for up to US "
+                        "microseconds before blocking, while the plant answers that fast "
+                        "(lockstep; default 1000 with two or more CPUs, else 0)")
     g = p.add_argument_group("ground-station link (MAVLink face)")
     g.add_argument("--identity", choices=("px4", "generic"), default="px4",
                    help="HEARTBEAT identity and mode encoding: px4 (MAV_AUTOPILOT_PX4, PX4 "
@@ -48,6 +53,20 @@ def add_autopilot_arguments(p: argparse.ArgumentParser) -> None:
                    help="address the ground-station ports bind to (default loopback)")
 
 
+def _spin_s(spin_us: float | None, default_us: float) -> float:
+    """The poll window in seconds: ``spin_us`` if given, else ``default_us`` when this
+    process may run on two or more CPUs (polling on the plant's only CPU would take
+    its time away)."""
+    if spin_us is None:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
+            else os.cpu_count() or 1
+        spin_us = default_us if cpus >= 2 else 0.0
+    if not 0 <= spin_us <= 1e6:
+        from gcs_tools.cli import UserError
+        raise UserError(f"--spin-us must be 0 to 1e6 microseconds, got {spin_us!r}")
+    return spin_us * 1e-6
+
+
 def build_autopilot(args: argparse.Namespace):
     from pathlib import Path
 
@@ -57,7 +76,8 @@ def build_autopilot(args: argparse.Namespace):
     cfg = AutopilotConfig(instance=args.instance, plant_port=args.plant_port,
                           estimator=args.estimator, start_airborne=args.start_airborne,
                           auto_takeoff_alt_m=args.takeoff, hold_heading_deg=args.hold_heading,
-                          run_dir=Path(args.run_dir) if args.run_dir else None)
+                          run_dir=Path(args.run_dir) if args.run_dir else None,
+                          spin_s=_spin_s(args.spin_us, 1000.0))
     ap = Autopilot(cfg, schedule)
     if args.ready_file:
         ready = Path(args.ready_file)

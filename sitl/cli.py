@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -43,6 +44,10 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resend-timeout", type=float, default=0.05, metavar="S",
                    help="lockstep: resend an unanswered sensor frame after S wall seconds "
                         "(default 0.05)")
+    p.add_argument("--spin-us", type=float, default=None, metavar="US",
+                   help="lockstep: poll for the autopilot's answer for up to US "
+                        "microseconds before blocking (default 2000 with two or more CPUs, "
+                        "else 0; 0 always blocks)")
     p.add_argument("--disable-sensor", action="append", default=[], metavar="NAME",
                    choices=("accel", "gyro", "mag", "baro", "gps", "rotor_speed"),
                    help="leave a sensor out of the messages (repeatable): accel, gyro, mag, "
@@ -52,6 +57,17 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
                         "SIM_*_NOISE parameters change them one by one at run time)")
     p.add_argument("--run-dir", metavar="DIR", help="where to write the truth log "
                    "(default runs/plant-<time>)")
+
+
+def lockstep_spin_s(spin_us: float | None, default_us: float) -> float:
+    """The lockstep poll window in seconds: ``spin_us`` if given, else ``default_us`` when
+    this process may run on two or more CPUs (polling on the partner's only CPU would
+    take its time away)."""
+    if spin_us is None:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
+            else os.cpu_count() or 1
+        spin_us = default_us if cpus >= 2 else 0.0
+    return spin_us * 1e-6
 
 
 def _cmd_plant(args: argparse.Namespace) -> int:
@@ -66,6 +82,8 @@ def _cmd_plant(args: argparse.Namespace) -> int:
                   log_hz=min(args.log_rate, args.frame_rate))
     try:
         rates.check()
+        if args.spin_us is not None and not 0 <= args.spin_us <= 1e6:
+            raise ValueError(f"--spin-us must be 0 to 1e6 microseconds, got {args.spin_us!r}")
         for name in ("actuator_timeout", "resend_timeout"):
             value = getattr(args, name)
             if not (value > 0 and value < 1e6):
@@ -84,7 +102,8 @@ def _cmd_plant(args: argparse.Namespace) -> int:
                        system_id=1 + args.instance, lockstep=args.lockstep, speed=speed,
                        duration_s=args.duration, run_dir=run_dir,
                        actuator_timeout_s=args.actuator_timeout,
-                       resend_timeout_s=args.resend_timeout)
+                       resend_timeout_s=args.resend_timeout,
+                       spin_s=lockstep_spin_s(args.spin_us, 2000.0) if args.lockstep else 0.0)
     try:
         server = PlantServer(plant, cfg)
     except OSError as exc:            # Fixed: a busy port printed a traceback, not one line

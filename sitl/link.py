@@ -9,9 +9,11 @@ raised to the caller.
 from __future__ import annotations
 
 import logging
+import math
 import select
 import socket
 import struct
+import time
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import all as mavlink
@@ -123,9 +125,27 @@ class UdpLink:
         """Send one or several messages in a single datagram."""
         self.send_bytes(b"".join(m.pack(self.mav) for m in msgs), addr)
 
-    def wait(self, timeout_s: float) -> bool:
-        """Block until a datagram is readable or the timeout passes."""
-        r, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
+    def wait(self, timeout_s: float, spin_until: float = -math.inf) -> bool:
+        """Block until a datagram is readable or the timeout passes.
+
+        Until ``spin_until`` (``time.monotonic()``) it polls instead of blocking: a
+        process blocked in ``select`` takes 50-100 µs to wake up on a VM, about as long
+        as a lockstep partner takes to answer.  (No ``sched_yield`` between polls: it
+        cost 5 % of the lockstep rate, and the scheduler preempts a polling process for
+        a woken one anyway.)
+        """
+        sock = [self.sock]
+        now = time.monotonic()
+        if now < spin_until:
+            deadline = now + timeout_s
+            while True:
+                if select.select(sock, [], [], 0.0)[0]:
+                    return True
+                now = time.monotonic()
+                if now >= spin_until or now >= deadline:
+                    break
+            timeout_s = deadline - now
+        r, _, _ = select.select(sock, [], [], max(0.0, timeout_s))
         return bool(r)
 
     def receive(self):

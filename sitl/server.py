@@ -66,6 +66,9 @@ class ServerConfig:
     resend_timeout_s: float = 0.05   # lockstep: resend an unanswered frame
     peer_timeout_s: float = 0.5      # a silent autopilot may be replaced by a new one
     duration_s: float = math.inf     # simulated seconds to run (tests, scenarios)
+    # lockstep: poll for the answer this long after sending a frame before blocking (a
+    # blocked process wakes up 50-100 µs late on a VM); 0 blocks at once
+    spin_s: float = 0.0
     run_dir: Path | None = None
 
 
@@ -335,8 +338,8 @@ class PlantServer:
         return mavlink.MAV_RESULT_ACCEPTED
 
     # --- loop ------------------------------------------------------------------------------
-    def _poll(self, timeout_s: float) -> None:
-        if self.link.wait(timeout_s):
+    def _poll(self, timeout_s: float, spin_until: float = -math.inf) -> None:
+        if self.link.wait(timeout_s, spin_until):
             for msg, addr in self.link.receive():
                 try:
                     self._handle(msg, addr)
@@ -395,7 +398,8 @@ class PlantServer:
                 if self.peer is None:
                     self._poll(0.1)
                 else:   # wake up when the resend is due, not a full timeout after a datagram
-                    self._poll(self._sent_at + self.cfg.resend_timeout_s - time.monotonic())
+                    self._poll(self._sent_at + self.cfg.resend_timeout_s - time.monotonic(),
+                               self._sent_at + self.cfg.spin_s)
             if not self.running:
                 break
             self._apply_and_advance()
