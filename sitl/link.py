@@ -38,53 +38,70 @@ class _NullFile:
 
 
 class FramePacker:
-    """MAVLink 2 framing of pymavlink message objects, about 4x faster than ``msg.pack``.
+    """MAVLink 2 frames packed straight from field values, without pymavlink objects.
 
-    Uses pymavlink's own definitions (``ordered_fieldnames``, ``array_lengths``,
-    the ``struct`` layout and ``crc_extra``) and shares the link's sequence
-    counter; frames are not truncated (MAVLink 2 permits full payloads) and
-    never signed, so this serves only the HIL link.
+    ``encoder(name)`` returns a function taking the arguments of pymavlink's
+    ``<name>_encode`` in the same order (omitted trailing arguments take the
+    same defaults) and returning the frame's bytes: 2-3 µs a message against
+    about 8 µs for ``<name>_encode`` and ``msg.pack``.  Layout, field order,
+    array lengths and ``crc_extra`` all come from pymavlink's definitions, and
+    the link's sequence counter is shared.  Frames are not truncated (MAVLink 2
+    permits full payloads) and never signed, so this serves only the HIL link.
     """
 
     _header = struct.Struct("<BBBBBBBHB")
+    _crc_tail = struct.Struct("<H")
 
     def __init__(self, mav):
         from fastcrc.crc16 import mcrf4xx
         self._crc = mcrf4xx
         self.mav = mav
-        self._layouts: dict = {}
 
-    def _layout(self, msg):
-        cls = type(msg)
-        lay = self._layouts.get(cls)
-        if lay is None:
-            fields = tuple(zip(cls.ordered_fieldnames, cls.array_lengths))
-            if "s" in cls.unpacker.format or "c" in cls.unpacker.format:
-                lay = None                       # text fields: let pymavlink encode them
-            else:
-                lay = (fields, cls.unpacker.pack, bytes([cls.crc_extra]), cls.id)
-            self._layouts[cls] = lay
-        return lay
+    def encoder(self, name: str):
+        """The packing function of message ``name`` (e.g. ``"HIL_SENSOR"``)."""
+        import inspect
+        cls = mavlink.mavlink_map[getattr(mavlink, f"MAVLINK_MSG_ID_{name}")]
+        if "s" in cls.unpacker.format or "c" in cls.unpacker.format:
+            raise ValueError(f"{name} has text fields: pack it with pymavlink")
+        params = list(inspect.signature(getattr(self.mav, f"{name.lower()}_encode"))
+                      .parameters.values())
+        defaults = tuple(p.default for p in params)
+        n_args = len(params)
+        position = {p.name: i for i, p in enumerate(params)}
+        # wire order (sorted by type size, extensions last) from the argument order
+        plan = tuple((position[f], n) for f, n in zip(cls.ordered_fieldnames,
+                                                       cls.array_lengths))
+        scalars = not any(n for _, n in plan)
+        order = tuple(i for i, _ in plan)
+        pack_payload = cls.unpacker.pack
+        crc_extra = bytes([cls.crc_extra])
+        msgid = cls.id
+        frame = self._frame
 
-    def pack(self, msg) -> bytes:
-        lay = self._layout(msg)
-        if lay is None:
-            return msg.pack(self.mav)
-        fields, pack_payload, crc_extra, msgid = lay
-        values = []
-        for name, length in fields:
-            v = getattr(msg, name)
-            if length:
-                values.extend(v)
+        def encode(*args):
+            if len(args) < n_args:
+                args = args + defaults[len(args):]
+            if scalars:
+                payload = pack_payload(*[args[i] for i in order])
             else:
-                values.append(v)
-        payload = pack_payload(*values)
+                values = []
+                for i, n in plan:
+                    if n:
+                        values.extend(args[i])
+                    else:
+                        values.append(args[i])
+                payload = pack_payload(*values)
+            return frame(msgid, crc_extra, payload)
+        encode.__name__ = f"encode_{name.lower()}"
+        return encode
+
+    def _frame(self, msgid: int, crc_extra: bytes, payload: bytes) -> bytes:
         mav = self.mav
         header = self._header.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem,
                                    mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
         mav.seq = (mav.seq + 1) % 256
         crc = self._crc(crc_extra, self._crc(payload, self._crc(header[1:], 0xFFFF)))
-        return header + payload + struct.pack("<H", crc)
+        return header + payload + self._crc_tail.pack(crc)
 
 
 class UdpLink:

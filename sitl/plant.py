@@ -209,9 +209,8 @@ class Plant:
         warm = self.model.warm
         aux = self.model.aux
         u = self.u_V
-        for _ in range(self.steps_per_frame):
-            x = dyn.step(x, u, c, env, warm, aux, dt)
-        if not np.all(np.isfinite(x)):
+        x = dyn.advance(x, u, c, env, warm, aux, dt, self.steps_per_frame)   # aux refreshed
+        if not math.isfinite(x.sum()):
             # Never integrate or emit NaN: fall back to the last good state at rest.
             self.status.nonfinite_resets += 1
             log.error("non-finite plant state at t=%.3f s; restoring the last good state",
@@ -220,13 +219,14 @@ class Plant:
             x[dyn.X_V:dyn.X_V + 3] = 0.0
             x[dyn.X_W:dyn.X_W + 3] = 0.0
             warm[:] = self.hover.thrust_N
+            self.x = x
+            self._record_aux()
         else:
             self._last_good = x
         self.x = x
         self.time_us += self.frame_us
         self.frame_index += 1
         self.status.frames += 1
-        self._record_aux()
 
     # --- run-time controls -----------------------------------------------------------------
     def set_motor_health(self, j: int, scale: float) -> None:

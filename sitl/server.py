@@ -53,6 +53,10 @@ LOCKSTEP_FLAG = 1                               # HIL_ACTUATOR_CONTROLS_FLAGS_LO
 MAV_CMD_SIM_PLACE = mavlink.MAV_CMD_USER_1      # our command: place the vehicle (see README)
 UINT16_MAX = 65535
 _NAN21 = [math.nan] + [0.0] * 20
+_ZERO4 = (0, 0, 0, 0)
+RAD_S_TO_RPM = 30.0 / math.pi
+FRAME_MESSAGES = ("RAW_RPM", "ESC_TELEMETRY_1_TO_4", "ODOMETRY", "HIL_GPS",
+                  "HIL_STATE_QUATERNION", "BATTERY_STATUS", "HEARTBEAT", "HIL_SENSOR")
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,8 @@ class PlantServer:
         self.params = SimParams(plant, self._counters)
         self.truth = TruthLog(cfg.run_dir / "truth.npy") if cfg.run_dir else None
         self._frame_bytes = b""
+        self._enc = {name: self.link.packer.encoder(name) for name in FRAME_MESSAGES}
+        self._heartbeat_every = max(1, int(round(plant.rates.frame_hz)))
 
     # --- counters exposed as parameters ------------------------------------------------
     def _counters(self) -> dict:
@@ -107,56 +113,61 @@ class PlantServer:
     def _encode_frame(self) -> bytes:
         plant = self.plant
         frame = plant.frame()
-        mav = self.mav
+        enc = self._enc
         t_us = frame.time_us
-        x = plant.x
+        xs = plant.x.tolist()             # floats: indexing a numpy array costs 10x more
         out = []
         if frame.rotor_speed_rad_s is not None:
-            for j in range(4):
-                out.append(mav.raw_rpm_encode(j, float(frame.rotor_speed_rad_s[j]) * 30.0
-                                              / math.pi))
+            raw_rpm = enc["RAW_RPM"]
+            for j, w in enumerate(frame.rotor_speed_rad_s.tolist()):
+                out.append(raw_rpm(j, w * RAD_S_TO_RPM))
         # The ESCs' exact state (rpm to 1 rpm, motor voltage and current): the truth
         # estimator's rotor speeds, as ODOMETRY is its state; RAW_RPM is the noisy sensor.
         aux = plant.model.aux
-        out.append(mav.esc_telemetry_1_to_4_encode(
-            [0] * 4,
-            [min(int(round(aux[dyn.AUX_VMOTOR + j] * 100)), UINT16_MAX) for j in range(4)],
-            [min(max(int(round(aux[dyn.AUX_CURRENT + j] * 100)), 0), UINT16_MAX)
-             for j in range(4)],
-            [0] * 4,
-            [min(int(round(x[dyn.X_OMEGA + j] * 30.0 / math.pi)), UINT16_MAX) for j in range(4)],
+        volts = aux[dyn.AUX_VMOTOR:dyn.AUX_VMOTOR + 4].tolist()
+        amps = aux[dyn.AUX_CURRENT:dyn.AUX_CURRENT + 4].tolist()
+        out.append(enc["ESC_TELEMETRY_1_TO_4"](
+            _ZERO4,
+            [min(int(round(v * 100)), UINT16_MAX) for v in volts],
+            [min(max(int(round(a * 100)), 0), UINT16_MAX) for a in amps],
+            _ZERO4,
+            [min(int(round(w * RAD_S_TO_RPM)), UINT16_MAX)
+             for w in xs[dyn.X_OMEGA:dyn.X_OMEGA + 4]],
             [plant.frame_index & 0xFFFF] * 4))
-        q = x[dyn.X_Q:dyn.X_Q + 4]
-        R = dyn.dcm_from_quat(q[0], q[1], q[2], q[3])
-        v_b = R.T @ x[dyn.X_V:dyn.X_V + 3]
-        out.append(mav.odometry_encode(
+        q0, q1, q2, q3 = xs[dyn.X_Q:dyn.X_Q + 4]
+        vn, ve, vd = xs[dyn.X_V:dyn.X_V + 3]
+        # ODOMETRY's velocity is in the body frame FRD: v_b = R_ibᵀ v_ned
+        vx = ((q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * vn + 2 * (q1 * q2 + q0 * q3) * ve
+              + 2 * (q1 * q3 - q0 * q2) * vd)
+        vy = (2 * (q1 * q2 - q0 * q3) * vn + (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) * ve
+              + 2 * (q2 * q3 + q0 * q1) * vd)
+        vz = (2 * (q1 * q3 + q0 * q2) * vn + 2 * (q2 * q3 - q0 * q1) * ve
+              + (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) * vd)
+        out.append(enc["ODOMETRY"](
             t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-            x[0], x[1], x[2], q.tolist(), v_b[0], v_b[1], v_b[2], x[10], x[11], x[12],
+            xs[0], xs[1], xs[2], (q0, q1, q2, q3), vx, vy, vz, xs[10], xs[11], xs[12],
             _NAN21, _NAN21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
         if frame.gps is not None:
             g = frame.gps
-            out.append(mav.hil_gps_encode(
+            out.append(enc["HIL_GPS"](
                 t_us, g.fix_type, g.lat_degE7, g.lon_degE7, g.alt_mm, g.eph_cm, g.epv_cm,
                 g.vel_cm_s, g.vn_cm_s, g.ve_cm_s, g.vd_cm_s, g.cog_cdeg, g.satellites))
         if frame.truth_due:
             out.append(self._state_quaternion(t_us))
         if frame.battery_due:
             out.append(self._battery_status())
-        if plant.frame_index % int(round(plant.rates.frame_hz)) == 0:
-            out.append(mav.heartbeat_encode(mavlink.MAV_TYPE_GENERIC,
-                                            mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                            mavlink.MAV_STATE_ACTIVE))
+        if plant.frame_index % self._heartbeat_every == 0:
+            out.append(enc["HEARTBEAT"](mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID,
+                                        0, 0, mavlink.MAV_STATE_ACTIVE))
         imu = frame.imu
-        out.append(mav.hil_sensor_encode(
-            t_us, imu.accel_b[0], imu.accel_b[1], imu.accel_b[2],
-            imu.gyro_b[0], imu.gyro_b[1], imu.gyro_b[2],
-            imu.mag_b_G[0], imu.mag_b_G[1], imu.mag_b_G[2],
+        acc, gyro, mag = imu.accel_b.tolist(), imu.gyro_b.tolist(), imu.mag_b_G.tolist()
+        out.append(enc["HIL_SENSOR"](
+            t_us, acc[0], acc[1], acc[2], gyro[0], gyro[1], gyro[2], mag[0], mag[1], mag[2],
             imu.abs_pressure_hPa, 0.0, imu.pressure_alt_m, imu.temperature_C,
             imu.fields_updated))
-        pack = self.link.packer.pack
-        return b"".join(pack(m) for m in out)
+        return b"".join(out)
 
-    def _state_quaternion(self, t_us: int):
+    def _state_quaternion(self, t_us: int) -> bytes:
         plant = self.plant
         x = plant.x
         lat0, lon0, alt0 = plant.home
@@ -166,7 +177,7 @@ class PlantServer:
         lat, lon, _ = geodetic_from_ned(x[0:3], lat0, lon0, alt0)
         f = plant.model.aux[dyn.AUX_SPECIFIC_FORCE:dyn.AUX_SPECIFIC_FORCE + 3]
         airspeed = math.sqrt(float(np.sum((x[3:6] - plant.env[0:3]) ** 2)))
-        return self.mav.hil_state_quaternion_encode(
+        return self._enc["HIL_STATE_QUATERNION"](
             t_us, x[6:10].tolist(), x[10], x[11], x[12], int(round(lat * 1e7)),
             int(round(lon * 1e7)), int(round((alt0 - x[2]) * 1000)),
             _clip16(x[3] * 100), _clip16(x[4] * 100), _clip16(x[5] * 100),
@@ -174,7 +185,7 @@ class PlantServer:
             _clip16(f[0] / 9.80665 * 1000), _clip16(f[1] / 9.80665 * 1000),
             _clip16(f[2] / 9.80665 * 1000))
 
-    def _battery_status(self):
+    def _battery_status(self) -> bytes:
         plant = self.plant
         aux = plant.model.aux
         v_bus = plant.v_bus
@@ -183,7 +194,7 @@ class PlantServer:
         cells = [min(int(round(v_bus * 1000)), UINT16_MAX - 1)] + [UINT16_MAX] * 9
         capacity = self.params.get("SIM_BAT_CAP")
         used_mAh = int(round((plant.vehicle.battery.initial_soc - soc) * capacity * 1000))
-        return self.mav.battery_status_encode(
+        return self._enc["BATTERY_STATUS"](
             0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
             int(round(current * 100)), max(used_mAh, 0), -1, int(round(soc * 100)))
 

@@ -434,6 +434,19 @@ def step(x, u, c, env, warm, aux, dt):
 
 
 @njit(cache=True)
+def advance(x, u, c, env, warm, aux, dt, n_steps):
+    """n_steps steps with the input held, then ``aux`` refreshed for the final state.
+
+    One plant frame in one call: each call from Python unboxes ``c`` (a tuple of
+    arrays), which costs about as much as a step.
+    """
+    for _ in range(n_steps):
+        x = step(x, u, c, env, warm, aux, dt)
+    derivative(x, u, c, env, warm, aux, True)
+    return x
+
+
+@njit(cache=True)
 def run_open_loop(x, u, c, env, warm, aux, dt, n_steps):
     """n_steps fixed steps with constant input; returns the final state (benchmarks, tests)."""
     for _ in range(n_steps):

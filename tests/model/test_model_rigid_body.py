@@ -319,3 +319,27 @@ def test_rotor_never_spins_backwards(model, env):
         x = model.step(x, u, env, 1e-3)
     assert x[dyn.X_OMEGA] > 100.0 and x[dyn.X_OMEGA + 2] > 0.0
     assert x[dyn.X_OMEGA + 1] == 0.0 and x[dyn.X_OMEGA + 3] == 0.0
+
+
+def test_frame_kernel_is_n_steps_then_the_recorded_derivative(model, env):
+    """dyn.advance (one plant frame in one call) is n_steps of dyn.step followed by a
+    recorded derivative, to the bit: state, warm starts and every aux output."""
+    c = model.c
+    x0 = make_state(p_ned=(0.0, 0.0, -10.0), omega=[350.0, 370.0, 355.0, 365.0])
+    x0[dyn.X_W:dyn.X_W + 3] = (0.3, -0.2, 0.1)
+    u = np.array([4.2, 4.7, 4.4, 4.5])
+    runs = []
+    for one_call in (True, False):
+        warm, aux = model.warm.copy(), np.zeros(dyn.N_AUX)
+        e = env.copy()
+        if one_call:
+            x = dyn.advance(x0.copy(), u, c, e, warm, aux, 1e-3, 4)
+        else:
+            x = x0.copy()
+            for _ in range(4):
+                x = dyn.step(x, u, c, e, warm, aux, 1e-3)
+            dyn.derivative(x, u, c, e, warm, aux, True)
+        runs.append((x, warm, aux, e))
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(runs[0][0], x0)          # it did move
