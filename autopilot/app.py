@@ -30,7 +30,7 @@ from .control import LqrController
 from .control_log import ControlLog
 from .rotor_filter import RotorSpeedFilter
 from .flight import FlightLogic, FlightParams, Phase, VehicleState
-from .mavlink_io import MavSocket
+from .mavlink_io import ActuatorPacker, MavSocket
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +38,7 @@ PLANT_PORT = 4560
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 LOCKSTEP = 1
 RPM_TO_RAD_S = math.pi / 30.0
+_ZERO12 = [0.0] * 12
 
 
 @dataclass(frozen=True)
@@ -67,20 +68,25 @@ class TruthSource:
         self.w = np.zeros(3)
 
     def on_odometry(self, m) -> None:
-        q = np.array(m.q, dtype=float)
-        vals = (m.x, m.y, m.z, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed)
-        if not (np.all(np.isfinite(q)) and all(math.isfinite(v) for v in vals)):
+        q0, q1, q2, q3 = m.q
+        vx, vy, vz = m.vx, m.vy, m.vz                   # ODOMETRY velocity is body FRD
+        vals = (q0, q1, q2, q3, m.x, m.y, m.z, vx, vy, vz, m.rollspeed, m.pitchspeed,
+                m.yawspeed)
+        n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        if not (math.isfinite(sum(vals)) and n > 0.0):      # NaN or inf anywhere
             return
-        q /= np.linalg.norm(q)
-        q0, q1, q2, q3 = q
-        R = np.array([
-            [q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)],
-            [2 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3, 2 * (q2 * q3 - q0 * q1)],
-            [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3]])
-        self.p = np.array([m.x, m.y, m.z])
-        self.v = R @ np.array([m.vx, m.vy, m.vz])        # ODOMETRY velocity is body FRD
-        self.q = q
-        self.w = np.array([m.rollspeed, m.pitchspeed, m.yawspeed])
+        q0, q1, q2, q3 = q0 / n, q1 / n, q2 / n, q3 / n
+        # v_ned = R_ib v_b (plain floats: this runs every frame)
+        self.v = np.array((
+            (q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * vx + 2 * (q1 * q2 - q0 * q3) * vy
+            + 2 * (q1 * q3 + q0 * q2) * vz,
+            2 * (q1 * q2 + q0 * q3) * vx + (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) * vy
+            + 2 * (q2 * q3 - q0 * q1) * vz,
+            2 * (q1 * q3 - q0 * q2) * vx + 2 * (q2 * q3 + q0 * q1) * vy
+            + (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) * vz))
+        self.p = np.array((m.x, m.y, m.z))
+        self.q = np.array((q0, q1, q2, q3))
+        self.w = np.array((m.rollspeed, m.pitchspeed, m.yawspeed))
 
     def ready(self) -> bool:
         return self.p is not None
@@ -123,6 +129,7 @@ class Autopilot:
         self.system_id = 1 + cfg.instance
         self.hil = MavSocket("127.0.0.1", 0, self.system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self.hil.use_frame_decoder()
+        self._actuators = ActuatorPacker(self.hil)
         self.plant_addr = (cfg.plant_host, cfg.plant_port + cfg.instance)
         self.controller = LqrController(schedule)
         self.flight = FlightLogic(flight_params)
@@ -194,8 +201,9 @@ class Autopilot:
 
     def on_frame(self, m) -> None:
         t_us = m.time_usec
-        # the plant answers within the poll window: it runs in lockstep, poll for the next
-        self._partner_fast = time.monotonic() - self._answered_wall < self.cfg.spin_s
+        # the plant came back within half the poll window: it runs in lockstep (a plant
+        # paced to the wall clock, even at --speed 4, leaves more), poll for the next
+        self._partner_fast = time.monotonic() - self._answered_wall < 0.5 * self.cfg.spin_s
         if t_us <= self.last_frame_us:
             # A resent frame (our answer was lost): the same answer again, no new step.
             self.duplicates += 1
@@ -236,7 +244,8 @@ class Autopilot:
         state = self.current_state(t_s)
         self.state = state
         sp = None
-        if state is None or not np.all(np.isfinite(state.sim_vector())):
+        x_sim = None if state is None else state.sim_vector()
+        if x_sim is None or not math.isfinite(x_sim.sum()):
             self.u = np.zeros(4)
         else:
             self.startup_actions(state)
@@ -245,7 +254,7 @@ class Autopilot:
                 self.controller.reset()
                 self.u = np.zeros(4)
             else:
-                self.u = self.controller.command(sp, state.sim_vector(), self.v_bus, dt)
+                self.u = self.controller.command(sp, x_sim, self.v_bus, dt)
         if self.log is not None:
             self.log.append(t_s, state, sp, self.u, self.v_bus, self.controller.saturated,
                             self.flight.armed)
@@ -266,10 +275,10 @@ class Autopilot:
 
     def send_actuators(self, t_us: int, u: np.ndarray) -> None:
         v_bus = max(self.v_bus, 1.0)
-        controls = [float(min(max(uj / v_bus, 0.0), 1.0)) for uj in u] + [0.0] * 12
+        controls = [min(max(uj / v_bus, 0.0), 1.0) for uj in u.tolist()] + _ZERO12
         mode = ARMED if self.flight.armed else 0
-        msg = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP)
-        self.last_answer = self.hil.send(msg, self.plant_addr)
+        self.last_answer = self._actuators.pack(t_us, controls, mode, LOCKSTEP)
+        self.hil.sendto(self.last_answer, self.plant_addr)
         self._answered_wall = time.monotonic()
         if self._partner_fast:
             self._spin_until = self._answered_wall + self.cfg.spin_s

@@ -85,16 +85,18 @@ class LqrController:
 
     def feedback(self, sp: Setpoint, x_sim: np.ndarray, gains: ModeGains) -> np.ndarray:
         """The mode's feedback vector without integrators, references applied."""
-        xc = controller_state_from_sim(x_sim, sp.R_ir, sp.w_ri_r)
-        R_hi = _heading_dcm(sp.R_ir).T
-        p_err = R_hi @ (x_sim[0:3] - sp.p_ref_ned)
-        v_err = R_hi @ (x_sim[3:6] - sp.v_ref_ned)
+        # the controller state of the error against the references: p and v enter as
+        # R_hi (p − p_ref) and R_hi (v − v_ref), components in h
+        x_err = np.array(x_sim, dtype=float)
+        x_err[0:3] -= sp.p_ref_ned
+        x_err[3:6] -= sp.v_ref_ned
+        xc = controller_state_from_sim(x_err, sp.R_ir, sp.w_ri_r)
+        p_err = xc[C_P:C_P + 3].copy()
+        v_err = xc[C_V:C_V + 3].copy()
         # x0 holds the trim velocity of the working point: feed v - v_ref + v_trim.
-        v_trim = np.array([gains.speed_m_s, 0.0, -gains.climb_m_s])
-        xc[C_P:C_P + 3] = p_err
-        xc[C_V:C_V + 3] = v_err + v_trim
-        lay = layout(sp.mode)
-        return xc[list(lay.plant_states)], p_err, v_err
+        xc[C_V] += gains.speed_m_s
+        xc[C_V + 2] -= gains.climb_m_s
+        return xc[_plant_index(sp.mode)], p_err, v_err
 
     def command(self, sp: Setpoint, x_sim: np.ndarray, v_bus: float, dt: float) -> np.ndarray:
         """Motor voltages for this frame; integrates with step ``dt`` (s)."""
@@ -115,23 +117,22 @@ class LqrController:
             ix, iy = self.integrators[0], self.integrators[1]
             self.integrators[0], self.integrators[1] = c * ix + s * iy, -s * ix + c * iy
         self._heading = psi
-        x = np.concatenate([xp, self.integrators])
+        x = np.concatenate([xp, self.integrators]) if ni else xp
         x0, u0 = gains.x0, gains.u0
         if sp.thrust_ff_m_s2 and self._ff_omega is not None:
             x0 = x0.copy()
             x0[C_OMEGA:C_OMEGA + 4] += sp.thrust_ff_m_s2 * self._ff_omega
             u0 = u0 + sp.thrust_ff_m_s2 * self._ff_u
         u_raw = u0 - gains.K @ (x - x0)
-        u = np.clip(u_raw, 0.0, v_bus)
-        self.saturated = bool(np.any(u != u_raw))
+        u = np.minimum(np.maximum(u_raw, 0.0), v_bus)
+        self.saturated = not np.array_equal(u, u_raw)
         if ni and not sp.integrate:
             self.integrators = np.zeros(ni)
         elif ni and not self.saturated:
-            errs = []
-            for k in lay.integrated:
-                errs.append(p_err[2] if k == C_P + 2 else v_err[k - C_V])
-            self.integrators = np.clip(self.integrators + dt * np.array(errs),
-                                       -self.integrator_limit, self.integrator_limit)
+            errs = [p_err[2] if k == C_P + 2 else v_err[k - C_V] for k in lay.integrated]
+            lim = self.integrator_limit
+            self.integrators = np.minimum(np.maximum(self.integrators + dt * np.array(errs),
+                                                     -lim), lim)
         self.u_last = u
         return u
 
@@ -146,6 +147,17 @@ class LqrController:
         target = gains.u0 - K_p @ (xp - gains.x0[:n]) - self.u_last
         xi, *_ = np.linalg.lstsq(K_i, target, rcond=None)
         return np.clip(xi, -self.integrator_limit, self.integrator_limit)
+
+
+_PLANT_INDEX = {}
+
+
+def _plant_index(mode: str) -> np.ndarray:
+    """Index array of the mode's plant states in the controller state."""
+    idx = _PLANT_INDEX.get(mode)
+    if idx is None:
+        idx = _PLANT_INDEX[mode] = np.array(layout(mode).plant_states)
+    return idx
 
 
 def _thrust_ff_gains(schedule):

@@ -121,18 +121,19 @@ class FailsafeMonitor:
         fly = x.armed and x.in_air
 
         # ground-station link: only in the air and only after a GCS was seen
-        lost = x.gcs_seen and (x.gcs_lost or (x.gcs_last_s is not None
-                                              and t - x.gcs_last_s > p("COM_DL_LOSS_T")))
-        if self.latches["gcs"].step(fly and lost, t, 0.0):
+        # (each parameter is read only when its condition can hold: this runs every frame)
+        lost = fly and x.gcs_seen and (x.gcs_lost or (x.gcs_last_s is not None
+                                                      and t - x.gcs_last_s > p("COM_DL_LOSS_T")))
+        if self.latches["gcs"].step(lost, t, 0.0):
             act = nav_action(p("NAV_DLL_ACT"))
             if act is not Action.NONE:
                 out.append(Fired("gcs", act, f"Failsafe: ground station link lost: "
                                              f"{act.name.lower()}"))
 
         # manual control, in the operator modes
-        rc_lost = x.operator_mode and (x.manual_last_s is None
-                                       or t - x.manual_last_s > p("COM_RC_LOSS_T"))
-        if self.latches["manual"].step(fly and rc_lost, t, 0.0):
+        rc_lost = fly and x.operator_mode and (x.manual_last_s is None
+                                               or t - x.manual_last_s > p("COM_RC_LOSS_T"))
+        if self.latches["manual"].step(rc_lost, t, 0.0):
             act = nav_action(p("NAV_RCL_ACT"))
             if act is Action.NONE:
                 act = Action.WARN
@@ -140,21 +141,23 @@ class FailsafeMonitor:
                                             f"{act.name.lower()}"))
 
         # offboard setpoints
-        of_lost = x.offboard_mode and (x.offboard_last_s is None
-                                       or t - x.offboard_last_s > p("COM_OF_LOSS_T"))
-        if self.latches["offboard"].step(x.armed and of_lost, t, 0.0):
+        of_lost = x.armed and x.offboard_mode and (
+            x.offboard_last_s is None or t - x.offboard_last_s > p("COM_OF_LOSS_T"))
+        if self.latches["offboard"].step(of_lost, t, 0.0):
             out.append(Fired("offboard", Action.HOLD, "Failsafe: offboard setpoints lost: hold"))
 
         # battery
         frac = x.battery_fraction
-        act_code = int(p("COM_LOW_BAT_ACT"))
-        crit = frac is not None and frac < p("BAT_CRIT_THR")
-        low = frac is not None and frac < p("BAT_LOW_THR")
-        if self.latches["battery_critical"].step(crit and x.armed, t, 0.0):
+        watch = x.armed and frac is not None
+        crit = watch and frac < p("BAT_CRIT_THR")
+        low = watch and frac < p("BAT_LOW_THR")
+        if self.latches["battery_critical"].step(crit, t, 0.0):
+            act_code = int(p("COM_LOW_BAT_ACT"))
             act = Action.LAND if (act_code >= 2 and fly) else Action.WARN
             out.append(Fired("battery_critical", act,
                              f"Failsafe: battery critical ({frac:.0%}): {act.name.lower()}"))
-        elif self.latches["battery_low"].step(low and x.armed, t, 0.0):
+        elif self.latches["battery_low"].step(low, t, 0.0):
+            act_code = int(p("COM_LOW_BAT_ACT"))
             act = Action.RETURN if (act_code == 3 and fly) else Action.WARN
             out.append(Fired("battery_low", act,
                              f"Failsafe: battery low ({frac:.0%}): {act.name.lower()}"))
@@ -167,9 +170,9 @@ class FailsafeMonitor:
                                                   f"({x.fence_breach}): {act.name.lower()}"))
 
         # GPS: fix lost, or the receiver fell silent
-        gps_bad = x.gps_seen and (not x.gps_ok or (x.gps_last_s is not None
-                                                   and t - x.gps_last_s > 1.0))
-        if self.latches["gps"].step(fly and gps_bad, t, p("COM_POS_FS_DELAY")):
+        gps_bad = fly and x.gps_seen and (not x.gps_ok or (x.gps_last_s is not None
+                                                           and t - x.gps_last_s > 1.0))
+        if self.latches["gps"].step(gps_bad, t, p("COM_POS_FS_DELAY") if gps_bad else 0.0):
             out.append(Fired("gps", Action.LAND_BLIND, "Failsafe: GPS lost: landing in place"))
 
         self.cleared = [n for n, l in self.latches.items() if before[n] and not l.active]

@@ -890,9 +890,13 @@ class FlightLogic:
         w = np.zeros(3)
         psi = math.atan2(sp.R_ir[1, 0], sp.R_ir[0, 0])
         if self._R_prev is not None and dt > 0 and self.params.feed_tilt_rate:
-            W = self._R_prev.T @ sp.R_ir
-            w = 0.5 * np.array([W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1]])
-            w = np.zeros(3) if np.linalg.norm(w) > self.params.rate_step_rad else w / dt
+            # the rotation vector of W = R_prevᵀ R_ir (small: its skew part), in floats
+            a, b = self._R_prev.tolist(), sp.R_ir.tolist()
+            wx = 0.5 * sum(a[k][2] * b[k][1] - a[k][1] * b[k][2] for k in range(3))
+            wy = 0.5 * sum(a[k][0] * b[k][2] - a[k][2] * b[k][0] for k in range(3))
+            wz = 0.5 * sum(a[k][1] * b[k][0] - a[k][0] * b[k][1] for k in range(3))
+            if math.sqrt(wx * wx + wy * wy + wz * wz) <= self.params.rate_step_rad:
+                w = np.array((wx / dt, wy / dt, wz / dt))
         elif self._R_prev is not None and dt > 0:
             dpsi = wrap_pi(psi - math.atan2(self._R_prev[1, 0], self._R_prev[0, 0]))
             if abs(dpsi) <= self.params.rate_step_rad:        # else a step, not a rate

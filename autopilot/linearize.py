@@ -101,24 +101,47 @@ def controller_state_from_sim(x: np.ndarray, R_ir: np.ndarray | None = None,
 
     The angles are E123 of b relative to r, extracted exactly as the
     linearization perturbs them (MODEL.md §1: linearise and feed back with the
-    same extraction).
+    same extraction).  Written in plain floats (it runs every control frame):
+    R_ib is ``frames.dcm_from_quat``, R_br = R_ibᵀ R_ir, the angles are
+    ``frames.e123_from_dcm_br``, and p, v are rotated by R_hi = R3(ψ_ri).
     """
-    x = np.asarray(x, dtype=float)
-    R_ir = np.eye(3) if R_ir is None else np.asarray(R_ir, dtype=float)
-    q = x[dyn.X_Q:dyn.X_Q + 4]
-    R_ib = dcm_from_quat(q[0], q[1], q[2], q[3])
-    R_br = R_ib.T @ R_ir
-    xc = np.empty(N_CTRL)
-    xc[C_ANG:C_ANG + 3] = e123_from_dcm_br(R_br)
-    w_b = x[dyn.X_W:dyn.X_W + 3]
-    if w_ri_r is not None:
-        w_b = w_b - R_br @ np.asarray(w_ri_r, dtype=float)
-    xc[C_W:C_W + 3] = w_b
-    xc[C_OMEGA:C_OMEGA + 4] = x[dyn.X_OMEGA:dyn.X_OMEGA + 4]
-    R_ih = _heading_dcm(R_ir)
-    xc[C_P:C_P + 3] = R_ih.T @ x[dyn.X_P:dyn.X_P + 3]
-    xc[C_V:C_V + 3] = R_ih.T @ x[dyn.X_V:dyn.X_V + 3]
-    return xc
+    xs = np.asarray(x, dtype=float).tolist()
+    q0, q1, q2, q3 = xs[dyn.X_Q:dyn.X_Q + 4]
+    a00 = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
+    a01 = 2.0 * (q1 * q2 - q0 * q3)
+    a02 = 2.0 * (q1 * q3 + q0 * q2)
+    a10 = 2.0 * (q1 * q2 + q0 * q3)
+    a11 = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
+    a12 = 2.0 * (q2 * q3 - q0 * q1)
+    a20 = 2.0 * (q1 * q3 - q0 * q2)
+    a21 = 2.0 * (q2 * q3 + q0 * q1)
+    a22 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    if R_ir is None:
+        b = ((a00, a10, a20), (a01, a11, a21), (a02, a12, a22))       # R_ibᵀ
+        c, s = 1.0, 0.0
+    else:
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R_ir, float).tolist()
+        b = ((a00 * r00 + a10 * r10 + a20 * r20, a00 * r01 + a10 * r11 + a20 * r21,
+              a00 * r02 + a10 * r12 + a20 * r22),
+             (a01 * r00 + a11 * r10 + a21 * r20, a01 * r01 + a11 * r11 + a21 * r21,
+              a01 * r02 + a11 * r12 + a21 * r22),
+             (a02 * r00 + a12 * r10 + a22 * r20, a02 * r01 + a12 * r11 + a22 * r21,
+              a02 * r02 + a12 * r12 + a22 * r22))
+        psi = math.atan2(r10, r00)                    # frames.heading_of
+        c, s = math.cos(psi), math.sin(psi)
+    pitch = math.asin(max(-1.0, min(1.0, b[2][0])))
+    roll = math.atan2(-b[2][1], b[2][2])
+    yaw = math.atan2(-b[1][0], b[0][0])
+    wx, wy, wz = xs[dyn.X_W:dyn.X_W + 3]
+    if w_ri_r is not None:                            # ω_{b/r} = ω_{b/i} − R_br ω_{r/i}
+        rx, ry, rz = np.asarray(w_ri_r, dtype=float).tolist()
+        wx -= b[0][0] * rx + b[0][1] * ry + b[0][2] * rz
+        wy -= b[1][0] * rx + b[1][1] * ry + b[1][2] * rz
+        wz -= b[2][0] * rx + b[2][1] * ry + b[2][2] * rz
+    px, py, pz, vx, vy, vz = xs[dyn.X_P:dyn.X_P + 3] + xs[dyn.X_V:dyn.X_V + 3]
+    return np.array((roll, pitch, yaw, wx, wy, wz, *xs[dyn.X_OMEGA:dyn.X_OMEGA + 4],
+                     c * px + s * py, -s * px + c * py, pz,
+                     c * vx + s * vy, -s * vx + c * vy, vz))
 
 
 def design_env(v_bus: float = 12.6) -> np.ndarray:

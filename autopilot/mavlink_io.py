@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import socket
+import struct
 
 from pymavlink.dialects.v20 import all as mavlink
 
@@ -101,6 +102,41 @@ def parse_datagram(mav, data: bytes) -> tuple[list, int]:
     mav.buf = bytearray()
     mav.buf_index = 0
     return good, bad
+
+
+class ActuatorPacker:
+    """HIL_ACTUATOR_CONTROLS, the 250 Hz answer, packed without a pymavlink object.
+
+    pymavlink's ``hil_actuator_controls_encode`` and ``pack`` cost ~9 µs; this
+    packs the same MAVLink 2 frame (pymavlink's ``struct`` layout and
+    ``crc_extra``, the socket's sequence counter, the payload not truncated) in
+    ~2 µs.  A signing link goes through pymavlink.
+    """
+
+    _header = struct.Struct("<BBBBBBBHB")
+    _tail = struct.Struct("<H")
+
+    def __init__(self, sock: MavSocket):
+        from fastcrc.crc16 import mcrf4xx
+        self._crc = mcrf4xx
+        self.sock = sock
+        cls = mavlink.MAVLink_hil_actuator_controls_message
+        self.fast = tuple(cls.ordered_fieldnames) == ("time_usec", "flags", "controls", "mode")
+        self._payload = cls.unpacker.pack
+        self._crc_extra = bytes([cls.crc_extra])
+        self._id = cls.id
+
+    def pack(self, t_us: int, controls, mode: int, flags: int) -> bytes:
+        """Frame bytes of HIL_ACTUATOR_CONTROLS (``controls``: 16 values)."""
+        mav = self.sock.mav
+        if not self.fast or mav.signing.sign_outgoing:
+            return mav.hil_actuator_controls_encode(t_us, controls, mode, flags).pack(mav)
+        payload = self._payload(t_us, flags, *controls, mode)
+        header = self._header.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem,
+                                   mav.srcComponent, self._id & 0xFFFF, self._id >> 16)
+        mav.seq = (mav.seq + 1) % 256
+        crc = self._crc(self._crc_extra, self._crc(payload, self._crc(header[1:], 0xFFFF)))
+        return header + payload + self._tail.pack(crc)
 
 
 class FrameDecoder:

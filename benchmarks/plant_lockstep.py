@@ -4,7 +4,9 @@ Starts ``python -m sitl --lockstep`` as a real process (airborne at the hover tr
 default, 1 kHz physics, 250 Hz frames) and answers every sensor frame at once from a
 minimal responder: it reads only the frame's last message (HIL_SENSOR) from the raw
 datagram and sends a pre-packed HIL_ACTUATOR_CONTROLS with that ``time_usec``, so the
-figure is the plant's plus the loopback exchange, not a responder's parsing.
+figure is the plant's plus the loopback exchange, not a responder's parsing.  The
+plant polls for the answer for up to 2 ms before it blocks (its default ``--spin-us``);
+the responder either blocks in ``recv`` like an ordinary autopilot or busy-polls.
 
 Then it times the plant's own per-frame work in this process (the same Plant and
 PlantServer objects, no socket): frame() + sensor encode, and commands + physics +

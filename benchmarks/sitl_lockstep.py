@@ -1,10 +1,15 @@
 """Simulated seconds per wall second of plant + autopilot in lockstep over UDP.
 
-Runs ``quadsitl up --lockstep`` twice, for a short and a long simulated
-duration, hovering after the paper's 20° start; the difference of the wall
-times removes the start-up cost (process start, kernel load, design cache).
+Runs ``quadsitl up --lockstep`` twice per configuration, for a short and a long
+simulated duration, hovering after the paper's 20° start; the difference of the
+wall times removes the start-up cost (process start, kernel load, design cache).
 
-    python benchmarks/sitl_lockstep.py [--estimator truth|ekf] [--seconds 40]
+Configurations: the truth estimator (the paper's assumption, the issue's goal of
+15x) and the EKF, both with the default lockstep polling, and the truth estimator
+with ``--spin-us 0`` (both processes block in ``select`` between datagrams) for
+comparison.
+
+    python benchmarks/sitl_lockstep.py [--estimator truth|ekf|all] [--seconds 40]
 """
 
 from __future__ import annotations
@@ -22,14 +27,16 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 
 
-def wall_time(duration_s: float, estimator: str, work: Path) -> float:
-    run_dir = work / f"run-{duration_s:g}"
+def wall_time(duration_s: float, estimator: str, work: Path, spin_us: float | None) -> float:
+    run_dir = work / f"run-{estimator}-{spin_us}-{duration_s:g}"
     init = work / "init.yaml"
     init.write_text(yaml.safe_dump({"position_ned_m": [0, 0, -10],
                                     "attitude_e123_deg": [20, 20, 20], "airborne": True}))
     argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--estimator", estimator,
             "--duration", str(duration_s), "--run-dir", str(run_dir), "--initial-state",
             str(init)]
+    if spin_us is not None:
+        argv += ["--spin-us", str(spin_us)]
     t0 = time.perf_counter()
     subprocess.run(argv, check=True, capture_output=True, cwd=REPO,
                    env=dict(os.environ, PYTHONPATH=str(REPO)))
@@ -38,17 +45,25 @@ def wall_time(duration_s: float, estimator: str, work: Path) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--estimator", choices=("truth", "ekf"), default="truth")
+    ap.add_argument("--estimator", choices=("truth", "ekf", "all"), default="all")
     ap.add_argument("--seconds", type=float, default=40.0, help="simulated seconds of the long run")
     args = ap.parse_args()
+    configs = {"truth": [("truth", None)], "ekf": [("ekf", None)],
+               "all": [("truth", None), ("ekf", None), ("truth", 0.0)]}[args.estimator]
+    print(f"plant + autopilot in lockstep over UDP, hovering after the 20° start, "
+          f"{os.cpu_count()} CPUs:")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        short = wall_time(2.0, args.estimator, work)
-        long = wall_time(2.0 + args.seconds, args.estimator, work)
-    rate = args.seconds / (long - short)
-    print(f"estimator {args.estimator}: {args.seconds:g} simulated s in {long - short:.2f} wall s "
-          f"-> {rate:.1f}x real time ({(long - short) / args.seconds / 250 * 1e6:.0f} us per "
-          f"250 Hz frame, plant + autopilot + 2 UDP hops); start-up {short:.1f} s")
+        for estimator, spin_us in configs:
+            short = wall_time(2.0, estimator, work, spin_us)
+            long = wall_time(2.0 + args.seconds, estimator, work, spin_us)
+            rate = args.seconds / (long - short)
+            how = "default polling" if spin_us is None else f"--spin-us {spin_us:g} (blocking)"
+            print(f"  estimator {estimator:5s}, {how:26s}: {args.seconds:g} simulated s in "
+                  f"{long - short:5.2f} wall s -> {rate:5.1f}x real time "
+                  f"({(long - short) / args.seconds / 250 * 1e6:3.0f} us per 250 Hz frame); "
+                  f"start-up {short:.1f} s")
+    print("  goal (issue 4): >= 15x real time")
 
 
 if __name__ == "__main__":

@@ -122,6 +122,9 @@ def vehicle_commands(args: argparse.Namespace, instance: int, run_dir: Path,
         autopilot += ["--design-vehicle", args.design_vehicle or args.vehicle]
     if args.initial_state:
         autopilot.append("--start-airborne")
+    if getattr(args, "spin_us", None) is not None:
+        plant += ["--spin-us", str(args.spin_us)]
+        autopilot += ["--spin-us", str(args.spin_us)]
     autopilot += list(args.autopilot_arg or [])
     suffix = f" {label}" if label else ""
     return [Child("plant" + suffix, plant, run_dir / "plant.log"),
@@ -255,6 +258,11 @@ def register(sub) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S simulated seconds")
     p.add_argument("--run-dir", metavar="DIR", help="where the logs go (default runs/up-<time>)")
+    p.add_argument("--spin-us", type=float, default=None, metavar="US",
+                   help="lockstep: how long plant and autopilot poll for each other's "
+                        "datagram before blocking (default: 2000 plant, 1000 autopilot with "
+                        "two or more CPUs; 0 always blocks and leaves the CPUs idle between "
+                        "datagrams, at about half the speed)")
     p.add_argument("--autopilot-arg", action="append", metavar="ARG",
                    help="extra argument passed to the autopilot (repeatable)")
     p.set_defaults(func=_cmd_up)

@@ -180,6 +180,8 @@ class GcsFace:
         self._next_slow = -math.inf
         self._statustext_id = 0
         self._mode_sent = cm.mode
+        self._armed_sent = cm.armed
+        self._landed_sent = cm.landed_state
         self._register_commands()
         self._dispatch = {
             "HEARTBEAT": self.monitor.on_heartbeat,
@@ -222,10 +224,18 @@ class GcsFace:
         if self.commander.announcements:
             self._drain_announcements()
         cm = self.commander
-        if cm.mode is not self._mode_sent:
-            # CURRENT_MODE at once on every change (the 1 Hz heartbeat may miss a short mode)
-            self._mode_sent = cm.mode
-            self.broadcast(self.modes.current_mode_msg())
+        # At once on a change, besides their 1 Hz wall-clock streams, which miss a short
+        # state, the more so in a lockstep run 15 times faster than real time: HEARTBEAT
+        # (mode and arming, as ground stations read them) with CURRENT_MODE, and
+        # EXTENDED_SYS_STATE (landed state: MAVSDK's in_air).
+        if cm.mode is not self._mode_sent or cm.armed != self._armed_sent:
+            if cm.mode is not self._mode_sent:
+                self.broadcast(self.modes.current_mode_msg())
+            self._mode_sent, self._armed_sent = cm.mode, cm.armed
+            self.broadcast(self.view.heartbeat())
+        if cm.landed_state != self._landed_sent:
+            self._landed_sent = cm.landed_state
+            self.broadcast(self.view.extended_sys_state())
         now = self.clock()
         if now >= self._next_slow:
             self._next_slow = now + SLOW_PERIOD_S

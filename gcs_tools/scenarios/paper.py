@@ -74,10 +74,17 @@ def _speed_item(speed_m_s: float) -> WireItem:
                     -1.0, 0.0)
 
 
-def _fly_mission(s: Session, items, settle_s: float = 5.0, timeout_s: float = 200.0) -> float:
-    """Upload, start in Mission mode, wait until the last item is reached; returns its time."""
+def _fly_mission(s: Session, items, settle_s: float = 5.0, timeout_s: float = 200.0,
+                 release: bool = False) -> float:
+    """Upload, start in Mission mode, wait until the last item is reached; returns its time.
+
+    ``release``: the simulation is held (:meth:`Session.hold`); let it go once the
+    mission has started, so the start is on an exact frame.
+    """
     s.upload_mission(items)
     s.set_mode("mission")
+    if release:
+        s.release()
     t_start = s.t_s
     last = len(items) - 1
     reached_at = None
@@ -237,11 +244,14 @@ def _profile_run(run_dir: Path, estimator: str, variant, gust: dict | None = Non
     with Session(run_dir, estimator=estimator, variant=variant, initial_state=HOVER_10M) as s:
         s.wait_until(1.0)
         home = _home(s)
-        if gust:
+        held = False
+        if gust:                        # the gust and the mission start on the same frame
+            t_held = s.hold()
             for name, value in gust.items():
                 s.set_sim(name, value)
-            s.set_sim("SIM_GUST_START", s.t_s)
-        reached = _fly_mission(s, _profile_items(home))
+            s.set_sim("SIM_GUST_START", t_held)
+            held = True
+        reached = _fly_mission(s, _profile_items(home), release=held)
     return {"truth": s.truth(), "control": s.control(), "reached": reached}
 
 
@@ -450,20 +460,25 @@ def gust_hover(out: Path, estimator: str = "truth", variant: str | None = None) 
     r = Result("gust-hover", "§4.5, Fig. 15")
     with Session(out / "run", estimator=estimator, variant=variant,
                  initial_state=HOVER_10M) as s:
-        s.wait_until(1.0)
+        # held while the gust is set up, so it starts on an exact frame however fast the
+        # lockstep pair runs: on the second after the hold, which the figure calls 2 s
+        t_gust = math.ceil(s.hold()) + 1.0
         for name, value in _gust_from_components(3.5, 3.0, 5.0).items():
             s.set_sim(name, value)
-        s.set_sim("SIM_GUST_START", 2.0)
-        s.wait_until(17.0)
-    log = s.truth()
-    t = log["t_s"]
+        s.set_sim("SIM_GUST_START", t_gust)
+        s.run_to(t_gust + 15.0)
+        s.release()
+    full = s.truth()
+    keep = (full["t_s"] >= t_gust - 2.0) & (full["t_s"] <= t_gust + 15.0 + 1e-9)
+    log = full[keep]
+    t = log["t_s"] - (t_gust - 2.0)
     horiz = np.hypot(log["p_n_m"], log["p_e_m"])
     dz = log["p_d_m"] + 10.0
     wind = np.hypot(log["wind_n_m_s"], log["wind_e_m_s"])
     r.metrics.update(max_horizontal_m=float(np.max(horiz)), final_horizontal_m=float(horiz[-1]),
                      max_abs_dz_m=float(np.max(np.abs(dz))), gust_peak_m_s=float(np.max(wind)),
                      gust_north_m_s=float(log["wind_n_m_s"][-1]),
-                     gust_east_m_s=float(log["wind_e_m_s"][-1]))
+                     gust_east_m_s=float(log["wind_e_m_s"][-1]), gust_start_s=t_gust)
     m = r.metrics
     r.claim("gust 3.5 m/s in X and 3 m/s in Y, 5 s rise", "as applied",
             f"{m['gust_north_m_s']:.2f} / {m['gust_east_m_s']:.2f} m/s", abs(

@@ -227,6 +227,9 @@ class MavlinkFlight:
             self.last[kind] = m
             if hasattr(m, "time_boot_ms"):
                 self.t_boot_ms = max(self.t_boot_ms, m.time_boot_ms)
+            # the vehicle's time when it arrived: the last HEARTBEAT (1 Hz on the wall
+            # clock) may be many simulated seconds old in a fast lockstep run
+            m.rx_sim_s = self.sim_s
             if kind == "MISSION_ITEM_REACHED":
                 self.reached.append(m.seq)
             if kind == "STATUSTEXT":

@@ -225,7 +225,7 @@ def test_four_waypoint_mission_return_lands_home_and_disarms(tmp_path):
             m.wait_sim(1.0)
             assert m.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
             assert m.command(mavlink.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
-            m.wait("HEARTBEAT", 200, lambda h: h.get_srcComponent() == 1 and m.sim_s > 10 and
+            m.wait("HEARTBEAT", 200, lambda h: h.get_srcComponent() == 1 and h.rx_sim_s > 10 and
                    not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         t, p, v = truth_arrays(m.plant.truth())
         assert m.reached == [0, 1, 2, 3, 4, 5]
@@ -302,7 +302,7 @@ def test_gps_failure_lands_in_place_and_disarms(tmp_path):
             m.wait_sim(1.0)
             assert m.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SENSOR_GPS,
                              mavlink.FAILURE_TYPE_OFF, 0) == ACCEPTED
-            m.wait("HEARTBEAT", 120, lambda h: h.get_srcComponent() == 1 and m.sim_s > 3 and
+            m.wait("HEARTBEAT", 120, lambda h: h.get_srcComponent() == 1 and h.rx_sim_s > 3 and
                    not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         t_inject = m.plant_event_time("gps failure: off")
         ctl = m.control()

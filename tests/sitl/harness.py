@@ -15,6 +15,7 @@ No wall-clock sleeps: every wait is a socket receive with a timeout.
 
 from __future__ import annotations
 
+import gc
 import os
 import random
 import select
@@ -259,7 +260,19 @@ class Responder:
         That frame stays unanswered (``pending``), so in lockstep the plant waits at that
         simulated time until the next :meth:`run`.  With ``plant`` given, also return
         when the plant process has exited (e.g. its ``--duration`` ran out).
+
+        The garbage collector is off meanwhile: a real-time plant does not wait, and a
+        collection in a long pytest process pauses this responder for tens of ms.
         """
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            self._run(until_s, wall_timeout, plant)
+        finally:
+            if enabled:
+                gc.enable()
+
+    def _run(self, until_s: float, wall_timeout: float, plant: PlantProcess | None) -> None:
         until_us = int(round(until_s * 1e6)) if until_s != float("inf") else 1 << 62
         if self.pending is not None:
             if self.pending >= until_us:

@@ -251,7 +251,12 @@ def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path
     cmd = log["u1_cmd_V"]
     # the responder found the plant early (wall start-up jitter on a loaded machine)
     assert t_first < 1.0
-    assert np.all(cmd[(t > t_first + 0.02) & (t <= t_last)] > 4.0)   # flying on the commands
+    # flying on the commands from the first answer on (it takes effect when it arrives:
+    # within a few frames, however the responder was scheduled) to the last
+    answered = (t > t_first) & (t <= t_last)
+    t_on = t[answered][np.flatnonzero(cmd[answered] > 4.0)[0]]
+    assert t_on - t_first < 0.1
+    assert np.all(cmd[(t >= t_on) & (t <= t_last)] > 4.0)
     t_cut = t[np.flatnonzero((t > t_last) & (cmd == 0.0))[0]]
     assert np.all(cmd[t >= t_cut] == 0.0)                       # and never again
     # the ESCs held the last command for the timeout: 0.25 s wall = 1 s simulated at 4x
