@@ -169,9 +169,7 @@ class Autopilot:
                 if (not self.use_truth and 0 <= m.index < 4
                         and math.isfinite(m.frequency)):
                     self.rotor_filter.correct(m.index, max(m.frequency, 0.0) * RPM_TO_RAD_S)
-                    filtered = self.rotor_filter.value()
-                    if filtered is not None:
-                        self.omega[:] = filtered
+                    self._rpm_fresh = True          # read out once, at the frame's end
             elif kind == "ESC_TELEMETRY_1_TO_4":
                 # the ESCs' exact rotor speeds: the truth mode's, as the paper assumes
                 if self.use_truth:
@@ -215,11 +213,17 @@ class Autopilot:
         self.frames += 1
         if isinstance(self.source, EkfSource):
             self.source.on_sensor(m)
+        if self._rpm_fresh:
+            self._rpm_fresh = False
+            filtered = self.rotor_filter.value()
+            if filtered is not None:
+                self.omega[:] = filtered
         u = self.control_step(t_us * 1e-6, dt)
-        if not self.use_truth:
-            # the voltages just commanded act until the next frame: predict through them
-            self.rotor_filter.predict(np.minimum(u, self.v_bus), dt)
         self.send_actuators(t_us, u)
+        # after the answer (off the lockstep critical path): the voltages just commanded
+        # act until the next frame, the rotor filter predicts through them
+        if not self.use_truth:
+            self.rotor_filter.predict(np.minimum(u, self.v_bus), dt)
         self.commander.update()
         for hook in list(self.frame_hooks):
             hook(self)
@@ -330,3 +334,4 @@ class Autopilot:
     _answered_wall = -math.inf
     _partner_fast = False
     _spin_until = 0.0
+    _rpm_fresh = False

@@ -25,34 +25,37 @@ class RotorSpeedFilter:
         i = int(np.argmin(np.abs(schedule.speeds)))
         j = int(np.argmin(np.abs(schedule.climbs)))
         A, B = schedule.A[i, j], schedule.B[i, j]
-        self.a = np.array([A[C_OMEGA + k, C_OMEGA + k] for k in range(4)])
-        self.b = np.array([B[C_OMEGA + k, k] for k in range(4)])
-        self.omega_h = np.array(schedule.omega[i, j], dtype=float)
-        self.u_h = np.array(schedule.voltage[i, j], dtype=float)
+        # plain floats: the filter runs on every RAW_RPM, four times a frame
+        self.a = [float(A[C_OMEGA + k, C_OMEGA + k]) for k in range(4)]
+        self.b = [float(B[C_OMEGA + k, k]) for k in range(4)]
+        self.omega_h = [float(w) for w in schedule.omega[i, j]]
+        self.u_h = [float(u) for u in schedule.voltage[i, j]]
         self.gain = gain
-        self.estimate = None
+        self.estimate: list[float] | None = None
 
-    def predict(self, u: np.ndarray, dt: float) -> None:
+    def predict(self, u, dt: float) -> None:
         """Advance with the voltages applied over the last frame (exact first-order step)."""
         if self.estimate is None:
             return
-        x = self.estimate - self.omega_h
-        e = np.exp(self.a * dt)
-        forced = self.b * (np.asarray(u) - self.u_h)
-        x = e * x + (e - 1.0) / self.a * forced
-        self.estimate = np.maximum(self.omega_h + x, 0.0)
+        est = self.estimate
+        for k, uk in enumerate(np.asarray(u, dtype=float).tolist()):
+            a = self.a[k]
+            e = math.exp(a * dt)
+            x = e * (est[k] - self.omega_h[k]) + (e - 1.0) / a * self.b[k] * (uk - self.u_h[k])
+            est[k] = max(self.omega_h[k] + x, 0.0)
 
     def correct(self, index: int, measured: float) -> None:
         if not (0 <= index < 4 and math.isfinite(measured)):
             return
         if self.estimate is None:
-            self.estimate = np.full(4, np.nan)
-        if not math.isfinite(self.estimate[index]):
-            self.estimate[index] = measured
+            self.estimate = [math.nan] * 4
+        est = self.estimate
+        if not math.isfinite(est[index]):
+            est[index] = measured
         else:
-            self.estimate[index] += self.gain * (measured - self.estimate[index])
+            est[index] += self.gain * (measured - est[index])
 
     def value(self) -> np.ndarray | None:
-        if self.estimate is None or not np.all(np.isfinite(self.estimate)):
+        if self.estimate is None or not math.isfinite(sum(self.estimate)):
             return None
-        return self.estimate
+        return np.array(self.estimate)
