@@ -72,12 +72,13 @@ def build_autopilot(args: argparse.Namespace):
 
     from .app import Autopilot, AutopilotConfig
     from .schedule import design_schedule
+    spin_s = _spin_s(args.spin_us, 1000.0)              # a bad value fails before the design
     schedule = design_schedule(args.design_vehicle, variant=args.design_variant)
     cfg = AutopilotConfig(instance=args.instance, plant_port=args.plant_port,
                           estimator=args.estimator, start_airborne=args.start_airborne,
                           auto_takeoff_alt_m=args.takeoff, hold_heading_deg=args.hold_heading,
                           run_dir=Path(args.run_dir) if args.run_dir else None,
-                          spin_s=_spin_s(args.spin_us, 1000.0))
+                          spin_s=spin_s)
     ap = Autopilot(cfg, schedule)
     if args.ready_file:
         ready = Path(args.ready_file)

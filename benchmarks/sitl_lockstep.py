@@ -1,8 +1,12 @@
 """Simulated seconds per wall second of plant + autopilot in lockstep over UDP.
 
 Runs ``quadsitl up --lockstep`` twice per configuration, for a short and a long
-simulated duration, hovering after the paper's 20° start; the difference of the
-wall times removes the start-up cost (process start, kernel load, design cache).
+simulated duration; the difference of the wall times removes the start-up cost
+(process start, kernel load, design cache).  The truth estimator hovers after the
+paper's 20° start in the air; the EKF starts on the ground (an estimator cannot
+converge in mid-air), takes off to 5 m as soon as it is ready and hovers there;
+its short run ends after the climb, so both figures are hover (a vehicle on the
+ground would measure the plant's contact sub-steps instead).
 
 Configurations: the truth estimator (the paper's assumption, the issue's goal of
 15x) and the EKF, both with the default lockstep polling, and the truth estimator
@@ -29,12 +33,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 def wall_time(duration_s: float, estimator: str, work: Path, spin_us: float | None) -> float:
     run_dir = work / f"run-{estimator}-{spin_us}-{duration_s:g}"
-    init = work / "init.yaml"
-    init.write_text(yaml.safe_dump({"position_ned_m": [0, 0, -10],
-                                    "attitude_e123_deg": [20, 20, 20], "airborne": True}))
     argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--estimator", estimator,
-            "--duration", str(duration_s), "--run-dir", str(run_dir), "--initial-state",
-            str(init)]
+            "--duration", str(duration_s), "--run-dir", str(run_dir)]
+    if estimator == "truth":            # the paper's hover test: 20° in every axis, 10 m up
+        init = work / "init.yaml"
+        init.write_text(yaml.safe_dump({"position_ned_m": [0, 0, -10],
+                                        "attitude_e123_deg": [20, 20, 20], "airborne": True}))
+        argv += ["--initial-state", str(init)]
+    else:                               # an estimator converges on the ground: take off
+        argv += ["--autopilot-arg=--takeoff", "--autopilot-arg=5"]
     if spin_us is not None:
         argv += ["--spin-us", str(spin_us)]
     t0 = time.perf_counter()
@@ -50,13 +57,15 @@ def main() -> None:
     args = ap.parse_args()
     configs = {"truth": [("truth", None)], "ekf": [("ekf", None)],
                "all": [("truth", None), ("ekf", None), ("truth", 0.0)]}[args.estimator]
-    print(f"plant + autopilot in lockstep over UDP, hovering after the 20° start, "
-          f"{os.cpu_count()} CPUs:")
+    print(f"plant + autopilot in lockstep over UDP, {os.cpu_count()} CPUs:")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         for estimator, spin_us in configs:
-            short = wall_time(2.0, estimator, work, spin_us)
-            long = wall_time(2.0 + args.seconds, estimator, work, spin_us)
+            # the short run covers the EKF's time on the ground and its climb (armed at
+            # about 8 s, at 5 m by 14 s): the difference is hover in both cases
+            first = 2.0 if estimator == "truth" else 16.0
+            short = wall_time(first, estimator, work, spin_us)
+            long = wall_time(first + args.seconds, estimator, work, spin_us)
             rate = args.seconds / (long - short)
             how = "default polling" if spin_us is None else f"--spin-us {spin_us:g} (blocking)"
             print(f"  estimator {estimator:5s}, {how:26s}: {args.seconds:g} simulated s in "

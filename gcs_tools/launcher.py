@@ -159,6 +159,8 @@ def _cmd_up(args: argparse.Namespace) -> int:
     from gcs_tools.cli import UserError
     if args.instances < 1:
         raise UserError(f"--instances {args.instances}: at least one vehicle")
+    if args.spin_us is not None and not 0 <= args.spin_us <= 1e6:
+        raise UserError(f"--spin-us must be 0 to 1e6 microseconds, got {args.spin_us!r}")
     instances = [args.instance + k for k in range(args.instances)]
     if instances[0] < 0 or instances[-1] > MAX_INSTANCE or GCS_PORT_INSTANCE in instances:
         raise UserError(f"instances {instances[0]}..{instances[-1]}: PX4's port layout allows "
