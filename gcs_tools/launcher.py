@@ -155,12 +155,28 @@ def connect_text(instances: list[int], run_dirs: dict | None = None, clock: str 
     return "\n".join(lines)
 
 
+def spin_window_us(lockstep: bool, spin_us: float | None, instances: int,
+                   cpus: int) -> float | None:
+    """The ``--spin-us`` to pass on (None: the processes' own default).
+
+    With more lockstep processes than CPUs, polling is off: a process polling for
+    its partner would only take the CPU the partner needs (3 pairs on 2 CPUs ran
+    35 % slower polling than blocking).
+    """
+    if spin_us is None and lockstep and 2 * instances > cpus:
+        return 0.0
+    return spin_us
+
+
 def _cmd_up(args: argparse.Namespace) -> int:
     from gcs_tools.cli import UserError
     if args.instances < 1:
         raise UserError(f"--instances {args.instances}: at least one vehicle")
     if args.spin_us is not None and not 0 <= args.spin_us <= 1e6:
         raise UserError(f"--spin-us must be 0 to 1e6 microseconds, got {args.spin_us!r}")
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
+        else os.cpu_count() or 1
+    args.spin_us = spin_window_us(args.lockstep, args.spin_us, args.instances, cpus)
     instances = [args.instance + k for k in range(args.instances)]
     if instances[0] < 0 or instances[-1] > MAX_INSTANCE or GCS_PORT_INSTANCE in instances:
         raise UserError(f"instances {instances[0]}..{instances[-1]}: PX4's port layout allows "

@@ -52,6 +52,7 @@ ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 LOCKSTEP_FLAG = 1                               # HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 MAV_CMD_SIM_PLACE = mavlink.MAV_CMD_USER_1      # our command: place the vehicle (see README)
 UINT16_MAX = 65535
+SPIN_BACKOFF_FRAMES = 50        # an answer later than the poll window: block for 50 frames
 _NAN21 = [math.nan] + [0.0] * 20
 _ZERO4 = (0, 0, 0, 0)
 RAD_S_TO_RPM = 30.0 / math.pi
@@ -94,6 +95,7 @@ class PlantServer:
         self._sent_at = -math.inf         # lockstep: when the current frame was last sent
         self.resends = 0
         self.rejected = 0
+        self._spin_backoff = 0            # frames left without polling (see _run_lockstep)
         self.running = True
         self.params = SimParams(plant, self._counters)
         self.truth = TruthLog(cfg.run_dir / "truth.npy") if cfg.run_dir else None
@@ -399,6 +401,9 @@ class PlantServer:
                 continue
             self._frame_bytes = self._encode_frame()
             self._sent_at = -math.inf
+            # poll for the answer unless recent answers came too late for it (more
+            # lockstep processes than CPUs: polling would only take CPU from the partner)
+            spin_s = self.cfg.spin_s if self._spin_backoff == 0 else 0.0
             while self.running and self.answered_us != plant.time_us:
                 now = time.monotonic()
                 if self.peer is not None and now - self._sent_at >= self.cfg.resend_timeout_s:
@@ -410,9 +415,13 @@ class PlantServer:
                     self._poll(0.1)
                 else:   # wake up when the resend is due, not a full timeout after a datagram
                     self._poll(self._sent_at + self.cfg.resend_timeout_s - time.monotonic(),
-                               self._sent_at + self.cfg.spin_s)
+                               self._sent_at + spin_s)
             if not self.running:
                 break
+            if spin_s > 0.0 and time.monotonic() - self._sent_at > spin_s:
+                self._spin_backoff = SPIN_BACKOFF_FRAMES
+            elif self._spin_backoff:
+                self._spin_backoff -= 1
             self._apply_and_advance()
             if speed > 0:
                 lag = (plant.time_s - t0) / speed - (time.monotonic() - wall0)

@@ -31,3 +31,16 @@ def test_up_passes_the_window_to_plant_and_autopilot(tmp_path):
     for child in (plant, autopilot):
         i = child.argv.index("--spin-us")
         assert child.argv[i + 1] == "0.0"
+
+
+@pytest.mark.parametrize("lockstep, spin_us, instances, cpus, expected", [
+    (True, None, 1, 2, None),        # one pair on two CPUs: the processes' default polling
+    (True, None, 2, 2, 0.0),         # four lockstep processes on two CPUs: block
+    (True, None, 3, 8, None),
+    (True, 500.0, 3, 2, 500.0),      # the user's value wins
+    (False, None, 3, 2, None),       # real time never polls anyway
+])
+def test_up_turns_polling_off_with_more_lockstep_processes_than_cpus(
+        lockstep, spin_us, instances, cpus, expected):
+    from gcs_tools.launcher import spin_window_us
+    assert spin_window_us(lockstep, spin_us, instances, cpus) == expected
