@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
+from .attitude import dcm_from_quat
 from .commander import EARTH_RADIUS_M, Commander
 from .control import LqrController
 from .control_log import ControlLog
@@ -76,14 +77,9 @@ class TruthSource:
         if not (math.isfinite(sum(vals)) and n > 0.0):      # NaN or inf anywhere
             return
         q0, q1, q2, q3 = q0 / n, q1 / n, q2 / n, q3 / n
-        # v_ned = R_ib v_b (plain floats: this runs every frame)
-        self.v = np.array((
-            (q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * vx + 2 * (q1 * q2 - q0 * q3) * vy
-            + 2 * (q1 * q3 + q0 * q2) * vz,
-            2 * (q1 * q2 + q0 * q3) * vx + (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) * vy
-            + 2 * (q2 * q3 - q0 * q1) * vz,
-            2 * (q1 * q3 - q0 * q2) * vx + 2 * (q2 * q3 + q0 * q1) * vy
-            + (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) * vz))
+        r = dcm_from_quat(q0, q1, q2, q3)                # v_ned = R_ib v_b
+        self.v = np.array((r[0] * vx + r[1] * vy + r[2] * vz, r[3] * vx + r[4] * vy + r[5] * vz,
+                           r[6] * vx + r[7] * vy + r[8] * vz))
         self.p = np.array((m.x, m.y, m.z))
         self.q = np.array((q0, q1, q2, q3))
         self.w = np.array((m.rollspeed, m.pitchspeed, m.yawspeed))

@@ -31,10 +31,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .linearize import C_OMEGA, C_P, C_V, controller_state_from_sim
-from .lqr import layout
+from .lqr import LAYOUTS, layout
 from .schedule import ModeGains, Schedule
 
 MODES = ("hover", "operator", "automatic")
+# index arrays of each mode's plant states in the controller state
+_PLANT_INDEX = {mode: np.array(lay.plant_states) for mode, lay in LAYOUTS.items()}
 
 
 @dataclass
@@ -96,7 +98,7 @@ class LqrController:
         # x0 holds the trim velocity of the working point: feed v - v_ref + v_trim.
         xc[C_V] += gains.speed_m_s
         xc[C_V + 2] -= gains.climb_m_s
-        return xc[_plant_index(sp.mode)], p_err, v_err
+        return xc[_PLANT_INDEX[sp.mode]], p_err, v_err
 
     def command(self, sp: Setpoint, x_sim: np.ndarray, v_bus: float, dt: float) -> np.ndarray:
         """Motor voltages for this frame; integrates with step ``dt`` (s)."""
@@ -147,17 +149,6 @@ class LqrController:
         target = gains.u0 - K_p @ (xp - gains.x0[:n]) - self.u_last
         xi, *_ = np.linalg.lstsq(K_i, target, rcond=None)
         return np.clip(xi, -self.integrator_limit, self.integrator_limit)
-
-
-_PLANT_INDEX = {}
-
-
-def _plant_index(mode: str) -> np.ndarray:
-    """Index array of the mode's plant states in the controller state."""
-    idx = _PLANT_INDEX.get(mode)
-    if idx is None:
-        idx = _PLANT_INDEX[mode] = np.array(layout(mode).plant_states)
-    return idx
 
 
 def _thrust_ff_gains(schedule):

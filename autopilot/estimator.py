@@ -157,6 +157,8 @@ from collections import deque
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping, Sequence
 
+from .attitude import dcm_from_quat as _dcm
+
 _LOG = logging.getLogger(__name__)
 
 EARTH_RADIUS_M = 6371000.0    # as the plant's GPS model and PX4
@@ -1336,16 +1338,6 @@ class Estimator:
 
 
 # ---------------------------------------------------------------------- quaternion helpers
-def _dcm(q0: float, q1: float, q2: float, q3: float) -> tuple:
-    """R_ned_b of q_ned_b, row-major 9-tuple."""
-    return (q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2.0 * (q1 * q2 - q0 * q3),
-            2.0 * (q1 * q3 + q0 * q2),
-            2.0 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3,
-            2.0 * (q2 * q3 - q0 * q1),
-            2.0 * (q1 * q3 - q0 * q2), 2.0 * (q2 * q3 + q0 * q1),
-            q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
-
-
 def _quat_from_euler321(roll: float, pitch: float, yaw: float) -> tuple:
     """q_ned_b of the aerospace yaw-pitch-roll sequence (used only for the alignment)."""
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)

@@ -33,8 +33,10 @@ import numpy as np
 
 from sitl.model import Model, default_env
 from sitl.model import dynamics as dyn
-from sitl.model.frames import (dcm_br_from_e123, dcm_from_quat, e123_from_dcm_br, e123_rates,
-                               heading_of, quat_from_dcm, rot3)
+from sitl.model.frames import (dcm_br_from_e123, e123_from_dcm_br, e123_rates, heading_of,
+                               quat_from_dcm, rot3)
+
+from .attitude import dcm_from_quat
 
 # --- controller state layout ------------------------------------------------------------
 C_ANG, C_W, C_OMEGA, C_P, C_V = 0, 3, 6, 10, 13
@@ -102,20 +104,12 @@ def controller_state_from_sim(x: np.ndarray, R_ir: np.ndarray | None = None,
     The angles are E123 of b relative to r, extracted exactly as the
     linearization perturbs them (MODEL.md §1: linearise and feed back with the
     same extraction).  Written in plain floats (it runs every control frame):
-    R_ib is ``frames.dcm_from_quat``, R_br = R_ibᵀ R_ir, the angles are
-    ``frames.e123_from_dcm_br``, and p, v are rotated by R_hi = R3(ψ_ri).
+    R_ib is ``attitude.dcm_from_quat`` (the matrix of ``frames.dcm_from_quat``),
+    R_br = R_ibᵀ R_ir, the angles are ``frames.e123_from_dcm_br``, and p, v are
+    rotated by R_hi = R3(ψ_ri).
     """
     xs = np.asarray(x, dtype=float).tolist()
-    q0, q1, q2, q3 = xs[dyn.X_Q:dyn.X_Q + 4]
-    a00 = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
-    a01 = 2.0 * (q1 * q2 - q0 * q3)
-    a02 = 2.0 * (q1 * q3 + q0 * q2)
-    a10 = 2.0 * (q1 * q2 + q0 * q3)
-    a11 = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
-    a12 = 2.0 * (q2 * q3 - q0 * q1)
-    a20 = 2.0 * (q1 * q3 - q0 * q2)
-    a21 = 2.0 * (q2 * q3 + q0 * q1)
-    a22 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = dcm_from_quat(*xs[dyn.X_Q:dyn.X_Q + 4])
     if R_ir is None:
         b = ((a00, a10, a20), (a01, a11, a21), (a02, a12, a22))       # R_ibᵀ
         c, s = 1.0, 0.0

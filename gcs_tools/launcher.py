@@ -160,8 +160,8 @@ def spin_window_us(lockstep: bool, spin_us: float | None, instances: int,
     """The ``--spin-us`` to pass on (None: the processes' own default).
 
     With more lockstep processes than CPUs, polling is off: a process polling for
-    its partner would only take the CPU the partner needs (3 pairs on 2 CPUs ran
-    35 % slower polling than blocking).
+    its partner would only take the CPU the partner needs (3 pairs on 2 CPUs, 20
+    simulated s: 14.8 s wall polling, 10.3 s blocking).
     """
     if spin_us is None and lockstep and 2 * instances > cpus:
         return 0.0

@@ -99,6 +99,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model.atmosphere import isa, pressure_altitude_m
+from .model.frames import body_from_ned
 from .model.vehicle import Sensors
 
 log = logging.getLogger(__name__)
@@ -539,15 +540,7 @@ class SensorSuite:
             self._mag_next += self._mag_period
             if self._mag_next <= t + _EPS_S:
                 self._mag_next = t + self._mag_period
-            q0, q1, q2, q3 = _floats(q_ned_b)
-            Bn, Be, Bd = self.mag_ned_G
-            # Columns of R_ib (frames.dcm_from_quat) dotted with B_ned.
-            mx = ((q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * Bn + 2.0 * (q1 * q2 + q0 * q3) * Be
-                  + 2.0 * (q1 * q3 - q0 * q2) * Bd)
-            my = (2.0 * (q1 * q2 - q0 * q3) * Bn + (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) * Be
-                  + 2.0 * (q2 * q3 + q0 * q1) * Bd)
-            mz = (2.0 * (q1 * q3 + q0 * q2) * Bn + 2.0 * (q2 * q3 - q0 * q1) * Be
-                  + (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) * Bd)
+            mx, my, mz = body_from_ned(*_floats(q_ned_b), *self.mag_ned_G)
             ch = self._ch_mag
             s = (FAILED_NOISE["mag"] if ch.failure == "noise"
                  else ch.scale * self.cfg.magnetometer.noise_G)

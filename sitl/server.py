@@ -39,6 +39,7 @@ from pymavlink.dialects.v20 import all as mavlink
 
 from .link import UdpLink
 from .model import dynamics as dyn
+from .model.frames import body_from_ned
 from .plant import Plant
 from .sensors import geodetic_from_ned
 from .simparams import BY_NAME, SimParams
@@ -136,18 +137,12 @@ class PlantServer:
             [min(int(round(w * RAD_S_TO_RPM)), UINT16_MAX)
              for w in xs[dyn.X_OMEGA:dyn.X_OMEGA + 4]],
             [plant.frame_index & 0xFFFF] * 4))
-        q0, q1, q2, q3 = xs[dyn.X_Q:dyn.X_Q + 4]
-        vn, ve, vd = xs[dyn.X_V:dyn.X_V + 3]
+        q = xs[dyn.X_Q:dyn.X_Q + 4]
         # ODOMETRY's velocity is in the body frame FRD: v_b = R_ibᵀ v_ned
-        vx = ((q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * vn + 2 * (q1 * q2 + q0 * q3) * ve
-              + 2 * (q1 * q3 - q0 * q2) * vd)
-        vy = (2 * (q1 * q2 - q0 * q3) * vn + (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) * ve
-              + 2 * (q2 * q3 + q0 * q1) * vd)
-        vz = (2 * (q1 * q3 + q0 * q2) * vn + 2 * (q2 * q3 - q0 * q1) * ve
-              + (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) * vd)
+        vx, vy, vz = body_from_ned(*q, *xs[dyn.X_V:dyn.X_V + 3])
         out.append(enc["ODOMETRY"](
             t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-            xs[0], xs[1], xs[2], (q0, q1, q2, q3), vx, vy, vz, xs[10], xs[11], xs[12],
+            xs[0], xs[1], xs[2], q, vx, vy, vz, xs[10], xs[11], xs[12],
             _NAN21, _NAN21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
         if frame.gps is not None:
             g = frame.gps

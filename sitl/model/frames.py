@@ -34,6 +34,18 @@ def dcm_from_quat(q0, q1, q2, q3):
     return R
 
 
+def body_from_ned(q0: float, q1: float, q2: float, q3: float, x: float, y: float,
+                  z: float) -> tuple[float, float, float]:
+    """R_ibᵀ v for v = (x, y, z) in NED, in plain floats (the per-frame sensor and
+    message paths): the columns of :func:`dcm_from_quat` dotted with v."""
+    return ((q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * x + 2.0 * (q1 * q2 + q0 * q3) * y
+            + 2.0 * (q1 * q3 - q0 * q2) * z,
+            2.0 * (q1 * q2 - q0 * q3) * x + (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) * y
+            + 2.0 * (q2 * q3 + q0 * q1) * z,
+            2.0 * (q1 * q3 + q0 * q2) * x + 2.0 * (q2 * q3 - q0 * q1) * y
+            + (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) * z)
+
+
 def quat_from_dcm(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (scalar first, q0 >= 0) of the rotation matrix R_ib."""
     tr = R[0, 0] + R[1, 1] + R[2, 2]
