@@ -161,7 +161,7 @@ class Autopilot:
         for m in msgs:
             kind = m.get_type()
             if kind == "RAW_RPM":
-                # the rotor speed sensor (noisy, MODEL.md §9): the EKF mode's rotor speeds
+                # the rotor speed sensor (noisy, docs/model.md §9): the EKF mode's rotor speeds
                 if (not self.use_truth and 0 <= m.index < 4
                         and math.isfinite(m.frequency)):
                     self.rotor_filter.correct(m.index, max(m.frequency, 0.0) * RPM_TO_RAD_S)

@@ -21,7 +21,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "design", help="design (or load) the LQR gain schedule and print it",
         description="Trim, linearize and design the LQR of every flight mode at every "
-                    "working point (V in 0..3 m/s, Vz in -1..+1 m/s; MODEL.md §8). The "
+                    "working point (V in 0..3 m/s, Vz in -1..+1 m/s; docs/model.md §8). The "
                     "result is cached under $QUADSITL_CACHE_DIR (default ~/.cache/quadsitl).")
     p.add_argument("--vehicle", metavar="FILE", help="design vehicle file (default: the paper's)")
     p.add_argument("--variant", choices=("extended", "no_gyro", "simple_thrust"),

@@ -15,7 +15,7 @@ mode's integrators so the motor command does not jump (bumpless transfer);
 a change of working point moves the interpolated gains continuously.
 
 In automatic mode ∫(v^h − v_ref^h) dt is the position error against the
-moving reference (MODEL.md §8), so on entry it starts as that error,
+moving reference (docs/model.md §8), so on entry it starts as that error,
 R_hi (p − p_ref), rather than by least squares: the upper level starts its
 trajectories where the vehicle is, the law is then exactly the hover law
 about the moving reference (the two designs have the same K), and a switch
@@ -173,7 +173,7 @@ def yaw_frame(psi: float) -> np.ndarray:
 
 
 def heading(R_ir: np.ndarray) -> float:
-    """ψ_ri of a reference frame (MODEL.md §1)."""
+    """ψ_ri of a reference frame (docs/model.md §1)."""
     return math.atan2(R_ir[1, 0], R_ir[0, 0])
 
 

@@ -7,7 +7,7 @@ them into the state the controller feeds back on.  It is a pure part: no clock,
 no global, no I/O; time is the simulated ``time_usec`` of the messages, given in
 seconds as ``t_s`` by the caller.
 
-Frames and units (MODEL.md §1)
+Frames and units (docs/model.md §1)
 ------------------------------
 NED world frame about the home position (flat earth), FRD body frame.
 ``q_ned_b`` is the unit quaternion (scalar first, Hamilton) that maps body
@@ -177,7 +177,7 @@ class EstimatorParams:
     Each field carries its unit, range and meaning in ``dataclasses.fields(...)
     [i].metadata`` (the same record can drive YAML loading and the MAVLink
     parameter service).  Out-of-range or non-finite values raise ``ValueError``
-    naming the field.  Defaults are the MODEL.md §9 sensor figures, inflated
+    naming the field.  Defaults are the docs/model.md §9 sensor figures, inflated
     where the filter must also cover what it does not model (GPS wander, baro
     drift, vibration, tilt errors seen as acceleration errors).
     """

@@ -8,7 +8,7 @@ here is an error (a misspelled key must not silently read a default).
 
 Where a default differs from PX4's it says why; most of them keep the
 reference inside the controller's working-point grid (V ≤ 3 m/s,
-|V_z| ≤ 1 m/s, MODEL.md §8) and away from the vortex ring state (descent
+|V_z| ≤ 1 m/s, docs/model.md §8) and away from the vortex ring state (descent
 ≪ 2 v_h, Eq. (20)).
 """
 
@@ -71,7 +71,7 @@ FLIGHT_PARAMS = (
     # --- operator mode ---
     FlightParam("MPC_MAN_TILT_MAX", 35.0, 1.0, 45.0, "deg", "tilt of the reference frame at "
                 "full cyclic stick (≤ 45°, far from the E123 singularity at 90°)"),
-    FlightParam("QS_OP_ZINT", 1, 0, 1, "-", "operator mode: integral action on z (1, MODEL.md "
+    FlightParam("QS_OP_ZINT", 1, 0, 1, "-", "operator mode: integral action on z (1, docs/model.md "
                 "§8); 0 holds the integrator at zero, like the paper's first design"),
     FlightParam("MPC_MAN_Y_MAX", 90.0, 5.0, 360.0, "deg/s", "yaw rate at full yaw stick "
                 "(PX4 150)"),

@@ -1,6 +1,6 @@
 """The controller's state, its map to the plant's state, and numerical linearization.
 
-Controller state (16, MODEL.md §8, the paper's Eq. 29)::
+Controller state (16, docs/model.md §8, the paper's Eq. 29)::
 
     x = [roll_r, pitch_r, yaw_r,      E123 angles of b relative to r (rad)
          w_x, w_y, w_z,               w = ω_{b/r}, body components (rad/s)
@@ -49,7 +49,7 @@ STATE_NAMES = ("roll_r", "pitch_r", "yaw_r", "w_x", "w_y", "w_z",
 STATE_UNITS = ("rad",) * 3 + ("rad/s",) * 3 + ("rad/s",) * 4 + ("m",) * 3 + ("m/s",) * 3
 INPUT_NAMES = ("u_1", "u_2", "u_3", "u_4")
 
-# Design steps are 1e-6 relative (MODEL.md §8); the rotor solves converge to
+# Design steps are 1e-6 relative (docs/model.md §8); the rotor solves converge to
 # 1e-12 relative (§3.6), so the difference-quotient noise is ~1e-6 relative.
 REL_STEP = 1e-6
 
@@ -59,7 +59,7 @@ class LinearizationError(RuntimeError):
 
 
 def _heading_dcm(R_ir: np.ndarray) -> np.ndarray:
-    """R_ih = R3(ψ_ri)ᵀ: the yaw-only part of r (MODEL.md §1, frame h)."""
+    """R_ih = R3(ψ_ri)ᵀ: the yaw-only part of r (docs/model.md §1, frame h)."""
     return rot3(heading_of(R_ir)).T
 
 
@@ -102,7 +102,7 @@ def controller_state_from_sim(x: np.ndarray, R_ir: np.ndarray | None = None,
     """Controller state (16) of a simulator state (18): the inverse of the map above.
 
     The angles are E123 of b relative to r, extracted exactly as the
-    linearization perturbs them (MODEL.md §1: linearise and feed back with the
+    linearization perturbs them (docs/model.md §1: linearise and feed back with the
     same extraction).  Written in plain floats (it runs every control frame):
     R_ib is ``attitude.dcm_from_quat`` (the matrix of ``frames.dcm_from_quat``),
     R_br = R_ibᵀ R_ir, the angles are ``frames.e123_from_dcm_br``, and p, v are
@@ -188,7 +188,7 @@ def linearize(model: Model, trim, env: np.ndarray | None = None,
     """Central-difference Jacobians of :func:`controller_derivative` about a trim.
 
     Each state and input k is stepped by ``rel_step * max(1, |x_k|)``
-    (MODEL.md §8), so Ω (≈ 361 rad/s) gets a step of 3.6e−4 rad/s and a
+    (docs/model.md §8), so Ω (≈ 361 rad/s) gets a step of 3.6e−4 rad/s and a
     voltage one of 4.5e−6 V.
 
     Raises

@@ -1,4 +1,4 @@
-"""LQR synthesis with integral action for the three flight modes (MODEL.md §8).
+"""LQR synthesis with integral action for the three flight modes (docs/model.md §8).
 
 Each mode feeds back a subset of the 16 controller states of
 :mod:`autopilot.linearize`, augmented with integrators of chosen errors::
@@ -30,7 +30,7 @@ at hover: the continuous K applied through a 250 Hz ZOH gives a sampled loop
 with equivalent poles 1.02 … 18.97 rad/s and min ζ = 0.756 (continuous
 0.751), and K is within 5 % (norm) of ``dlqr`` at 250 Hz.  The continuous
 design keeps the gains independent of the loop rate and is what the paper
-and MODEL.md §8 specify (their quoted poles are continuous ones).
+and docs/model.md §8 specify (their quoted poles are continuous ones).
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ class DesignError(RuntimeError):
 
 @dataclass(frozen=True)
 class DesignWeights:
-    """Bryson weights, Q = diag(1/x_max²), R = diag(1/u_max²) (MODEL.md §8 table).
+    """Bryson weights, Q = diag(1/x_max²), R = diag(1/u_max²) (docs/model.md §8 table).
 
     Each field is the largest acceptable excursion of its state group.
     """

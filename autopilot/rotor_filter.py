@@ -1,6 +1,6 @@
 """Rotor speeds for the controller from the noisy rotor-speed sensor (EKF mode).
 
-RAW_RPM carries 1 % noise (MODEL.md §9): about 3.6 rad/s at hover, which the
+RAW_RPM carries 1 % noise (docs/model.md §9): about 3.6 rad/s at hover, which the
 LQR's rotor-speed gains would turn into a 0.16 V jitter on every motor.  Each
 rotor gets a one-state Kalman filter whose prediction is the motor + rotor
 model linearized at hover (from the design: Ω̇ = a (Ω − Ω_h) + b (u − u_h),

@@ -1,4 +1,4 @@
-"""Gain schedule over working points, designed at start-up and cached on disk (MODEL.md §8).
+"""Gain schedule over working points, designed at start-up and cached on disk (docs/model.md §8).
 
 At every working point (V along h, climb rate V_z) of the grid::
 
@@ -9,7 +9,7 @@ u_0 bilinearly in (V, V_z), clamped to the grid.  The interpolated law is a
 continuous function of the working point, so an upper level that moves the
 working point continuously (a speed ramp) gets no bump in the motor command;
 at a grid node it is exactly that node's design.  (The paper switches K with
-the flight phase; MODEL.md §8 names linear interpolation as the refinement.)
+the flight phase; docs/model.md §8 names linear interpolation as the refinement.)
 
 The design is cached in ``$QUADSITL_CACHE_DIR`` (default ``~/.cache/quadsitl``)
 as ``.npz`` under a hash of the vehicle file's digest, the model variant, the
@@ -299,7 +299,7 @@ def design_schedule(vehicle: Vehicle | str | os.PathLike | None = None,
     vehicle : Vehicle, path or None
         The design vehicle (``None``: the paper's).
     weights : DesignWeights, optional
-        Bryson weights (default: MODEL.md §8).
+        Bryson weights (default: docs/model.md §8).
     cache : bool
         Read and write the on-disk cache (see the module docstring).
     variant : str, optional

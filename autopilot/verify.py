@@ -1,4 +1,4 @@
-"""In-process closed-loop check of a design on the nonlinear model (MODEL.md §8, closed-loop checks).
+"""In-process closed-loop check of a design on the nonlinear model (docs/model.md §8, closed-loop checks).
 
 No MAVLink, no estimator: the controller sees the true state.  Each step::
 

@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("trim", help="print a steady working point of the vehicle",
                        description="Trim the plant model: hover, or steady flight at a "
-                                   "speed and climb rate (MODEL.md §8).")
+                                   "speed and climb rate (docs/model.md §8).")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle file (default: the paper's)")
     p.add_argument("--speed", type=float, default=0.0, metavar="V", help="forward speed, m/s")
     p.add_argument("--climb", type=float, default=0.0, metavar="VZ",

@@ -1,4 +1,4 @@
-"""The plant's sensors: truth in, HIL_SENSOR / HIL_GPS / rotor-speed readings out (MODEL.md §9).
+"""The plant's sensors: truth in, HIL_SENSOR / HIL_GPS / rotor-speed readings out (docs/model.md §9).
 
 One :class:`SensorSuite` per run.  Each sensor frame (250 Hz by default) the
 plant calls::
@@ -26,7 +26,7 @@ gps          truth delayed by ``latency_s``, plus white noise and a first-order
              Gauss–Markov wander on position, white noise on velocity; 3D fix
 rotor_speed  Ω_j (1 + σ_f n_j), σ_f a fraction of Ω, never below 0
 
-Noise discretisation (MODEL.md §9): a white-noise density N sampled every Δt
+Noise discretisation (docs/model.md §9): a white-noise density N sampled every Δt
 gives σ = N/√Δt; a random walk of density N_b takes a Gaussian step of
 σ = N_b √Δt every Δt (accelerometer and gyro biases with Δt = ``frame_dt_s``,
 the barometer drift with Δt = the time since its previous sample); the ± initial
@@ -83,7 +83,7 @@ bit.
 Geodetic position: local tangent plane (flat Earth) around home, on a sphere
 of radius :data:`EARTH_RADIUS_M` (6 371 000 m, the mean radius PX4 also uses):
 lat = lat_home + deg(p_n / R), lon = lon_home + deg(p_e / (R cos lat_home)),
-alt = alt_home − p_d.  Consistent with the flat-Earth dynamics (MODEL.md §1);
+alt = alt_home − p_d.  Consistent with the flat-Earth dynamics (docs/model.md §1);
 against a true ellipsoid the mapping is off by about d²/R (0.16 m at 1 km from
 home, 16 m at 10 km) and it degrades toward the poles (|lat_home| < 89° is
 required).  :func:`ned_from_geodetic` is its exact inverse.

@@ -1,4 +1,4 @@
-"""The wind the plant sees, in NED m/s (MODEL.md §9, "Wind"; the paper's §4.5).
+"""The wind the plant sees, in NED m/s (docs/model.md §9, "Wind"; the paper's §4.5).
 
 Three parts are added::
 
@@ -10,7 +10,7 @@ Three parts are added::
 
 and the air velocity seen by the vehicle is ``v_ned - w_ned``.
 
-Dryden turbulence, MIL-F-8785C low-altitude form (MODEL.md §9)
+Dryden turbulence, MIL-F-8785C low-altitude form (docs/model.md §9)
 ----------------------------------------------------------------
 With h_ft = clamp(h / 0.3048, 10, 1000), h the height AGL in m:
 sigma_w = 0.1 W20, sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h_ft)^0.4,
@@ -24,7 +24,7 @@ The forming filters, driven by white noise of two-sided PSD pi, are::
 with the airspeed V = max(|v_ned - w_mean_ned|, 0.5 m/s) [N] (the steady wind
 only: gusts and turbulence do not enter V).
 
-*Discretisation.*  MODEL.md §9 represents the PSD-pi input by samples
+*Discretisation.*  docs/model.md §9 represents the PSD-pi input by samples
 N(0, pi/Dt) per physics step, i.e. by its step average.  Holding that sample
 over the step (zero-order hold) gives an output variance sigma^2 (1 - O((Dt/T)^2)),
 which depends on Dt.  This module instead integrates the same continuous white
@@ -80,7 +80,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 FT_M = 0.3048                    # metres per foot
-MIN_AIRSPEED_M_S = 0.5           # [N] floor on V in the forming filters (MODEL.md §9)
+MIN_AIRSPEED_M_S = 0.5           # [N] floor on V in the forming filters (docs/model.md §9)
 H_MIN_FT = 10.0                  # 8785C low-altitude model: h clamped to [10, 1000] ft
 H_MAX_FT = 1000.0
 
@@ -129,7 +129,7 @@ def _toward_unit(from_deg: float) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class DrydenParameters:
-    """MIL-F-8785C low-altitude turbulence intensities and scale lengths (MODEL.md §9)."""
+    """MIL-F-8785C low-altitude turbulence intensities and scale lengths (docs/model.md §9)."""
     sigma_u_m_s: float
     sigma_v_m_s: float
     sigma_w_m_s: float
@@ -148,7 +148,7 @@ def _dryden(height_agl_m: float, w20_m_s: float) -> tuple[float, float, float, f
 
 
 def dryden_parameters(height_agl_m: float, w20_m_s: float) -> DrydenParameters:
-    """Turbulence intensities and scale lengths at a height (MODEL.md §9).
+    """Turbulence intensities and scale lengths at a height (docs/model.md §9).
 
     Parameters
     ----------
@@ -252,7 +252,7 @@ def _sdg_profile(tau_s: float, rise_s: float, hold_s: float, release: bool) -> f
 
 @dataclass(frozen=True)
 class Gust:
-    """One Statistical Discrete Gust (the paper's §4.5, after Padfield; MODEL.md §9).
+    """One Statistical Discrete Gust (the paper's §4.5, after Padfield; docs/model.md §9).
 
     The gust velocity, in NED m/s, is ``profile(t) * peak_ned`` with
     ``peak_ned = -amplitude_m_s (cos from_deg, sin from_deg, 0) + (0, 0, down_m_s)``
@@ -396,7 +396,7 @@ class WindModel:
     def set_steady(self, speed_m_s: float, from_deg: float, down_m_s: float = 0.0) -> None:
         """Steady wind of ``speed_m_s`` from ``from_deg`` (deg from north toward east).
 
-        w_mean_ned = -W (cos chi_from, sin chi_from, 0) + (0, 0, w_down) (MODEL.md §9).
+        w_mean_ned = -W (cos chi_from, sin chi_from, 0) + (0, 0, w_down) (docs/model.md §9).
         Its horizontal direction also sets the turbulence's mean-wind axes; a
         change of direction while turbulence is on rotates the current
         turbulence vector with the axes.

@@ -4,7 +4,7 @@ Each scenario starts the full SITL (two processes, lockstep, fixed seed), flies
 it as a user would — MANUAL_CONTROL for operator mode, missions for automatic
 mode, the plant's SIM_* parameters for gusts — and checks the paper's claims
 against the plant's truth log.  The paper's numbers come from its figures and
-text; where MODEL.md's reference implementation gives a sharper number (same
+text; where the independent reference implementation quoted in docs/model.md gives a sharper number (same
 assumed blade data as ours), it is quoted beside it.
 """
 
@@ -120,11 +120,11 @@ def hover_misalignment(out: Path, estimator: str = "truth", variant: str | None 
                      max_excursion_n_m=float(np.max(np.abs(log["p_n_m"]))),
                      max_excursion_e_m=float(np.max(np.abs(log["p_e_m"]))),
                      max_horizontal_m=float(np.max(np.hypot(log["p_n_m"], log["p_e_m"]))))
-    r.claim("attitude stabilized (within 1°)", "≈1.5 s (Fig. 6; MODEL.md: 1.5 s)",
+    r.claim("attitude stabilized (within 1°)", "≈1.5 s (Fig. 6; docs/model.md: 1.5 s)",
             f"{settle:.2f} s", settle <= 2.0)
-    r.claim("position stabilized, spot held at 6 s", "returns to the spot (Fig. 7; MODEL.md: "
+    r.claim("position stabilized, spot held at 6 s", "returns to the spot (Fig. 7; docs/model.md: "
             "2 mm)", f"{dist[k6] * 1000:.1f} mm from the spot", dist[k6] < 0.05)
-    r.claim("largest excursion during recovery", "MODEL.md: 0.32 m (y), 0.37 m horizontal",
+    r.claim("largest excursion during recovery", "docs/model.md: 0.32 m (y), 0.37 m horizontal",
             f"{r.metrics['max_excursion_e_m']:.3f} m (y), "
             f"{r.metrics['max_horizontal_m']:.3f} m horizontal",
             0.2 < r.metrics["max_excursion_e_m"] < 0.45)
@@ -189,11 +189,11 @@ def operator_forward(out: Path, estimator: str = "truth", variant: str | None = 
     r.claim("sideways drift Y under cyclic-only flight", "< 5e-3 m after ≈7 m",
             f"{m['max_abs_y_m'] * 1000:.2f} mm after {m['final_distance_m']:.1f} m",
             m["max_abs_y_m"] < 5e-3)
-    r.claim("distance travelled in the 6 s", "≈7 m (Fig. 8; MODEL.md: 9.4 m)",
+    r.claim("distance travelled in the 6 s", "≈7 m (Fig. 8; docs/model.md: 9.4 m)",
             f"{m['distance_at_6s_m']:.2f} m at {m['speed_at_6s_m_s']:.2f} m/s",
             5.0 < m["distance_at_6s_m"] < 12.0,
-            "blade data assumed (MODEL.md §6)")
-    r.claim("excess-power climb at the transition", "Z rises (Fig. 9; MODEL.md: 4 cm with the "
+            "blade data assumed (docs/model.md §6)")
+    r.claim("excess-power climb at the transition", "Z rises (Fig. 9; docs/model.md: 4 cm with the "
             "z integral)", f"rises {m['max_rise_m'] * 100:.1f} cm", m["max_rise_m"] > 0.01)
     m["rise_at_6s_m"] = float(rise[k6])
     r.claim("stop: brakes to a hover after release", "stops",
@@ -438,7 +438,7 @@ def model_comparison(out: Path, estimator: str = "truth", variant: str | None = 
     de = m["extended: omega_at_6s"] - m["extended: omega_hover"]
     ds = m["simple_thrust: omega_at_6s"] - m["simple_thrust: omega_hover"]
     r.claim("rotor speeds in the hover-to-forward transition", "fall (extended), rise (T ∝ Ω²)",
-            f"extended {de:+.1f} rad/s, simple_thrust {ds:+.1f} rad/s (MODEL.md: −11, +1.2)",
+            f"extended {de:+.1f} rad/s, simple_thrust {ds:+.1f} rad/s (docs/model.md: −11, +1.2)",
             de < 0 < ds)
     r.figures.append(panels(out / "fig14_rotor_speeds.png",
                             "Fig. 14 — mean rotor speed, three models", curves["extended"][0],

@@ -126,7 +126,7 @@ def write_report(results: list, out: Path) -> Path:
     lines = ["# quadsitl: the paper's experiments", "",
              "Zawiski & Błachuta (2014), reproduced on the two-process SITL (lockstep, fixed "
              "seed, `--estimator truth`: the paper's full-state measurement). Blade, flapping, "
-             "drag and battery data are assumptions (MODEL.md §6), so numbers differ from the "
+             "drag and battery data are assumptions (docs/model.md §6), so numbers differ from the "
              "paper's where those matter; a claim that does not hold is reported as such.", "",
              "| scenario | paper | claim | paper's number | ours | holds |",
              "| --- | --- | --- | --- | --- | --- |"]

@@ -7,7 +7,7 @@ Public entry points::
     hover = model.trim_hover()           # Ω_h = 361.09 rad/s, u_h = 4.463 V
     trim = model.trim_flight(3.0, 0.0)   # 3 m/s level flight
 
-See MODEL.md-derived docstrings in each part: :mod:`.rotor` (aerodynamics and
+See docs/model.md-derived docstrings in each part: :mod:`.rotor` (aerodynamics and
 flapping), :mod:`.powertrain` (motor, ESC, battery), :mod:`.dynamics` (rigid
 body, ground contact, integrator), :mod:`.frames` (attitude conventions).
 """

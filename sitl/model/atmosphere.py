@@ -1,4 +1,4 @@
-"""ISA troposphere (MODEL.md §9).
+"""ISA troposphere (docs/model.md §9).
 
     T = 288.15 − 0.0065 h            K
     p = 101325 (T / 288.15)^5.2559   Pa    (5.2559 = g₀ / (287.05 · 0.0065))
@@ -23,7 +23,7 @@ T0_K = 288.15                 # sea-level temperature
 P0_PA = 101325.0              # sea-level pressure
 LAPSE_K_M = 0.0065            # temperature lapse rate
 R_AIR_J_KG_K = 287.05         # specific gas constant of dry air
-EXPONENT = 5.2559             # g₀ / (R_air · lapse), as MODEL.md §9 rounds it
+EXPONENT = 5.2559             # g₀ / (R_air · lapse), as docs/model.md §9 rounds it
 H_ZERO_KELVIN_M = T0_K / LAPSE_K_M   # 44 330.77 m: T = 0 K, p = 0 Pa
 
 _INV_EXPONENT = 1.0 / EXPONENT

@@ -1,6 +1,6 @@
 """Equations of motion of the extended quadrotor and the fixed-step integrator.
 
-Simulator state (18, MODEL.md §2)::
+Simulator state (18, docs/model.md §2)::
 
     x = [p_ned (3), v_ned (3), q_ned_b (4), w_b (3), Omega_1..4 (4), soc]
 
@@ -111,14 +111,14 @@ class Constants(NamedTuple):
     c_ground: float
     mu_ground: float
     substeps: int
-    # MODEL.md §7 "aero off": no rotor loads (F_j, M_hub,j, Q_j) and no body drag D_b;
+    # docs/model.md §7 "aero off": no rotor loads (F_j, M_hub,j, Q_j) and no body drag D_b;
     # the motors still act.  Only for the invariant checks: set it with
     # ``c._replace(aero_off=True)``.
     aero_off: bool = False
 
 
 def rotor_positions(arm: float, hub_height: float, configuration: str) -> np.ndarray:
-    """Hub positions r_j in body axes (MODEL.md §1); exact zeros in '+' [N]."""
+    """Hub positions r_j in body axes (docs/model.md §1); exact zeros in '+' [N]."""
     if configuration == "+":
         xy = [(arm, 0.0), (0.0, arm), (-arm, 0.0), (0.0, -arm)]
     else:
@@ -184,7 +184,7 @@ def default_env(v_bus: float = 12.6, rho: float = 1.225, battery_on: bool = Fals
 
 @njit(cache=True)
 def _ground_contact(c, x, R, ground_z, out_f, out_m):
-    """Spring-damper legs with regularised Coulomb friction (MODEL.md §9).
+    """Spring-damper legs with regularised Coulomb friction (docs/model.md §9).
 
     Adds the NED force to out_f and the body moment to out_m; returns the
     number of legs in contact.
@@ -418,7 +418,7 @@ def step(x, u, c, env, warm, aux, dt):
     """Advance the plant by dt with inputs held (zero-order hold).
 
     The bus voltage for the step comes from the battery with the previous
-    step's power (no algebraic loop, MODEL.md §5) and is written to
+    step's power (no algebraic loop, docs/model.md §5) and is written to
     env[ENV_VBUS]; while a gear point is near the ground the step is split in
     ``c.substeps`` RK4 substeps (the contact is stiff).  Outputs of the
     step's first evaluation land in ``aux``.

@@ -1,4 +1,4 @@
-"""Frames and attitude (MODEL.md §1).
+"""Frames and attitude (docs/model.md §1).
 
 NED inertial frame i, FRD body frame b, the paper's reference frame r.
 ``R_ab`` maps b-components to a-components.  Quaternions are scalar first
@@ -104,7 +104,7 @@ def dcm_br_from_e123(roll_r: float, pitch_r: float, yaw_r: float) -> np.ndarray:
 
 
 def e123_from_dcm_br(R_br: np.ndarray) -> tuple[float, float, float]:
-    """(roll_r, pitch_r, yaw_r) of b relative to r, MODEL.md §1."""
+    """(roll_r, pitch_r, yaw_r) of b relative to r, docs/model.md §1."""
     pitch = math.asin(max(-1.0, min(1.0, R_br[2, 0])))
     roll = math.atan2(-R_br[2, 1], R_br[2, 2])
     yaw = math.atan2(-R_br[1, 0], R_br[0, 0])
@@ -121,5 +121,5 @@ def e123_rates(roll_r: float, pitch_r: float, yaw_r: float, w_b: np.ndarray):
 
 
 def heading_of(R_ir: np.ndarray) -> float:
-    """ψ_ri: heading of r's x-axis projected on the horizontal (MODEL.md §1, frame h)."""
+    """ψ_ri: heading of r's x-axis projected on the horizontal (docs/model.md §1, frame h)."""
     return math.atan2(R_ir[1, 0], R_ir[0, 0])

@@ -1,4 +1,4 @@
-"""The plant model as a Python object: state helpers, derivative, step, trims (MODEL.md §8).
+"""The plant model as a Python object: state helpers, derivative, step, trims (docs/model.md §8).
 
 The compiled kernels live in :mod:`.dynamics`; this module wraps them for
 the plant process, the controller design and the tests.
@@ -117,7 +117,7 @@ class Model:
         return omega / self.c.K_V + i * self.c.R_m, i
 
     def trim_hover(self) -> Trim:
-        """Hover trim (MODEL.md §8): bisection on T(Ω; v = 0) = m g / 4."""
+        """Hover trim (docs/model.md §8): bisection on T(Ω; v = 0) = m g / 4."""
         if self.c.variant == 2:
             omega = math.sqrt(self.c.mass * self.c.g / 4.0 / self.c.k_T)
         else:
@@ -128,7 +128,7 @@ class Model:
         """Steady flight at ``speed`` (m/s) along x and climb rate ``climb`` (m/s, up).
 
         Solves for (roll_r, pitch_r, Ω_1..4) with yaw_r = 0 and R_ir = I so that
-        the forces and moments balance with G_m = Q (MODEL.md §8).  Raises
+        the forces and moments balance with G_m = Q (docs/model.md §8).  Raises
         :class:`TrimError` when no such point exists within the motors' reach.
         """
         if not (math.isfinite(speed) and math.isfinite(climb)):

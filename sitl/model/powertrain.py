@@ -1,4 +1,4 @@
-"""BLDC motor, ESC and battery (MODEL.md §5; the paper's Eqs. (27)-(28)).
+"""BLDC motor, ESC and battery (docs/model.md §5; the paper's Eqs. (27)-(28)).
 
 Drela's first-order DC motor: i = (v_m - Ω/K_V)/R_m, G_m = (i - i0)/K_Q.
 The ESC clamps the applied voltage to [0, V_bus], is non-regenerative by
@@ -58,7 +58,7 @@ def open_circuit_voltage(c, soc):
 
 @njit(cache=True)
 def bus_voltage(c, soc, p_bat):
-    """Terminal voltage for a battery power draw p_bat (W), MODEL.md §5.
+    """Terminal voltage for a battery power draw p_bat (W), docs/model.md §5.
 
     Past the pack's power limit V_oc^2/(4 R_bat) the voltage is held at
     V_oc/2 and the ESC clamp limits the duty [N].

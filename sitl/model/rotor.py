@@ -1,4 +1,4 @@
-"""Rotor aerodynamics and blade flapping, one rotor at a time (MODEL.md §3, §4).
+"""Rotor aerodynamics and blade flapping, one rotor at a time (docs/model.md §3, §4).
 
 Blade-element thrust with uniform inflow is solved jointly with momentum
 theory in every flight phase: climb, hover, the vortex ring state (the
@@ -28,7 +28,7 @@ BLEND_SB = 1.0
 
 SOLVER_MAX_ITER = 100
 # The thrust solve's secant steps converge in <= 8 iterations everywhere except
-# next to the windmill branch's square-root point (z = -2, MODEL.md §3.3), where
+# next to the windmill branch's square-root point (z = -2, docs/model.md §3.3), where
 # they crawl inside the bracket and ran out of SOLVER_MAX_ITER with |phi| up to
 # 1e-3 (T off by 1.5e-5 N).  After this many steps the solve bisects, which
 # meets the §3.6 bracket-width rule (1e-12 T0) within 40 more steps.
@@ -43,7 +43,7 @@ def vrs_polynomial(z):
 
 @njit(cache=True)
 def w_axial(z):
-    """Normalised induced velocity v_i/v_h in axial flight, z = V_c/v_h (MODEL.md §3.3)."""
+    """Normalised induced velocity v_i/v_h in axial flight, z = V_c/v_h (docs/model.md §3.3)."""
     if z >= 0.0:                                   # climb branch
         return -0.5 * z + math.sqrt(0.25 * z * z + 1.0)
     if z >= -2.0:                                  # VRS, normalised and closed at z = -2
@@ -53,7 +53,7 @@ def w_axial(z):
 
 @njit(cache=True)
 def w_glauert(x, z):
-    """Root of w^2 (x^2 + (z+w)^2) = 1, Eq. (21) normalised (MODEL.md §3.6 step 5).
+    """Root of w^2 (x^2 + (z+w)^2) = 1, Eq. (21) normalised (docs/model.md §3.6 step 5).
 
     Newton from the upper end of a guaranteed bracket, bisecting whenever a
     Newton step leaves it.
@@ -90,7 +90,7 @@ def w_glauert(x, z):
 
 @njit(cache=True)
 def w_induced(x, z):
-    """Normalised induced velocity over the whole (x, z) plane (MODEL.md §3.4).
+    """Normalised induced velocity over the whole (x, z) plane (docs/model.md §3.4).
 
     x = V_ip/v_h, z = V_c/v_h.  Pure Glauert in climb and in shallow descent,
     the axial curve at x = 0, a smoothstep blend in between.
@@ -117,7 +117,7 @@ def induced_velocity(T, V_ip, V_c, rho, A):
 
 @njit(cache=True)
 def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess):
-    """Joint BET/momentum solve (MODEL.md §3.6): returns (T, v_i).
+    """Joint BET/momentum solve (docs/model.md §3.6): returns (T, v_i).
 
     BET thrust is linear in v_i: T_BET(v_i) = T0 - K v_i.  Find the root of
     phi(T) = T - T0 + K v_i(T) on the bracket [0, T0] (phi(0) = -T0 < 0,
@@ -136,7 +136,7 @@ def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess):
     x0 = T_guess if 0.0 < T_guess < T0 else 0.5 * T0
     vi0 = induced_velocity(x0, V_ip, V_c, rho, A)
     f0 = x0 - T0 + K * vi0
-    # Stopping rule of MODEL.md §3.6 step 4, applied to the warm start too.  A
+    # Stopping rule of docs/model.md §3.6 step 4, applied to the warm start too.  A
     # repeated evaluation at the same point starts on the root (|phi| ~ 1e-16);
     # without this test the first step lands on the bracket end, the loop bisects
     # away and comes back only to |phi| ~ tol: in the 5 m/s trim that moved T by
@@ -189,7 +189,7 @@ def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess):
 
 @njit(cache=True)
 def rotor_loads(c, s, vx, vy, vz, p, q, r, omega, rho, T_guess):
-    """Loads of one rotor of the extended model, body axes (MODEL.md §3-§4).
+    """Loads of one rotor of the extended model, body axes (docs/model.md §3-§4).
 
     Parameters
     ----------
@@ -221,7 +221,7 @@ def rotor_loads(c, s, vx, vy, vz, p, q, r, omega, rho, T_guess):
     V_ip2 = vx * vx + vy * vy
     V_ip = math.sqrt(V_ip2)
 
-    # Eq. (19)/(22) joint solve with BET, MODEL.md §3.5-3.6.
+    # Eq. (19)/(22) joint solve with BET, docs/model.md §3.5-3.6.
     bet = 0.5 * rho * A * c.sigma * c.lift_slope
     T0 = bet * (c.theta0 * (OR * OR / 3.0 + 0.5 * V_ip2)
                 + c.theta_tw * (0.25 * OR * OR + 0.25 * V_ip2) - 0.5 * OR * V_c)

@@ -1,4 +1,4 @@
-"""The vehicle file: Table 1 of the paper plus the documented assumptions (MODEL.md §6, §9).
+"""The vehicle file: Table 1 of the paper plus the documented assumptions (docs/model.md §6, §9).
 
 Every field carries its unit and allowed range; :func:`load_vehicle` rejects
 unknown keys, wrong types, missing values and out-of-range values with a
@@ -29,7 +29,7 @@ class ModelOptions:
                                     "removed (ref. [12]); simple_thrust: T = kT Ω², Q = kQ Ω² "
                                     "(refs [5-9])", default="extended")
     configuration: str = choice(("+", "x"), "rotor layout", default="+")
-    lateral_flapping: bool = flag("keep the direct lateral flapping term b1s (MODEL.md §4.2 d)",
+    lateral_flapping: bool = flag("keep the direct lateral flapping term b1s (docs/model.md §4.2 d)",
                                   default=True)
 
 

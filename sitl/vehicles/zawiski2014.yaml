@@ -55,7 +55,7 @@ battery:                          # [A] 3S LiPo
   cell_ocv_V: [3.27, 3.61, 3.69, 3.74, 3.77, 3.79, 3.82, 3.87, 3.92, 3.97, 4.06, 4.20]
   initial_soc: 1.0
 
-ground:                           # [A] MODEL.md section 9
+ground:                           # [A] docs/model.md §9
   gear_points_b_m: [ 0.15,  0.15, 0.10,
                      0.15, -0.15, 0.10,
                     -0.15,  0.15, 0.10,
@@ -68,7 +68,7 @@ ground:                           # [A] MODEL.md section 9
 environment:
   gravity_m_s2: 9.81
 
-sensors:                          # [A] MEMS flight-controller class, MODEL.md section 9
+sensors:                          # [A] MEMS flight-controller class, docs/model.md §9
   imu:
     accel_noise_density: 2.0e-3   # m/s^2/sqrt(Hz)
     accel_bias_walk: 3.0e-3       # m/s^3/sqrt(Hz)

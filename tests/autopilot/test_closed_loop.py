@@ -1,6 +1,6 @@
 """Closed loop over real UDP: plant and autopilot as two processes in lockstep.
 
-The paper's hover test (§4.1, MODEL.md §8): start in the air with a 20° E123
+The paper's hover test (§4.1, docs/model.md §8): start in the air with a 20° E123
 misalignment in every axis and hold the spot (reference frame r = I).
 """
 
@@ -41,7 +41,7 @@ def test_hover_misalignment_recovers_attitude_by_2s(hover_truth_run):
     err = attitude_error_deg(log)
     assert err[0] == pytest.approx(20.0, abs=1e-6)
     after = err[t >= 2.0]
-    # MODEL.md §8: within 1° by 1.5 s in the reference simulation.
+    # docs/model.md §8: within 1° by 1.5 s in the reference simulation.
     assert after.max() < 1.0, f"attitude error {after.max():.2f} deg after 2 s"
 
 
@@ -49,7 +49,7 @@ def test_hover_misalignment_returns_to_the_spot(hover_truth_run):
     log = truth(hover_truth_run)
     t = log["t_s"]
     dist = np.sqrt(log["p_n_m"] ** 2 + log["p_e_m"] ** 2 + (log["p_d_m"] + 10.0) ** 2)
-    # The transient moves it away (MODEL.md §8: 0.32 m in y, 0.37 m horizontally) ...
+    # The transient moves it away (docs/model.md §8: 0.32 m in y, 0.37 m horizontally) ...
     assert 0.2 < np.max(np.abs(log["p_e_m"])) < 0.45
     # ... and by 6 s it is back within 5 cm of the spot (reference: 2 mm).
     late = dist[t >= 6.0]
@@ -65,7 +65,7 @@ def test_motor_voltages_constant_after_the_transient(hover_truth_run):
         spread = (u.max() - u.min()) / u.mean()
         assert spread < 0.01, f"motor {j} voltage varies {spread:.2%} after 4 s"
         assert 4.3 < u.mean() < 4.7          # near the hover trim 4.463 V (battery sags)
-    # The transient does saturate at first (MODEL.md §8: only at the start), in the
+    # The transient does saturate at first (docs/model.md §8: only at the start), in the
     # autopilot's commands (logged every frame).
     ctl = control(hover_truth_run)
     early = ctl[(ctl["t_s"] > 0) & (ctl["t_s"] < 0.2)]

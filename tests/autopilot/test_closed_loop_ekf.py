@@ -3,7 +3,7 @@
 Plant and autopilot as two processes in lockstep; the vehicle starts on the
 ground (an estimator cannot be converged in mid-air), takes off, flies a 2 m/s
 leg and hovers, driven through MAVLink only.  Bounds follow the sensor figures
-of MODEL.md §9: GPS white noise 0.3 m and a Gauss-Markov wander of 0.5 m (1σ,
+of docs/model.md §9: GPS white noise 0.3 m and a Gauss-Markov wander of 0.5 m (1σ,
 60 s), which no estimator can see, so the true position may sit up to ~1.5 m
 (3σ) from the estimate; velocity and attitude are observable and tight.
 """

@@ -1,6 +1,6 @@
 """The controller design layer: linearization, LQR, gain schedule, cache, CLI, closed loop.
 
-Expected numbers are copied from the design brief's MODEL.md (computed there
+Expected numbers are copied from docs/model.md (computed there
 by an independent reference implementation); each constant cites its section.
 """
 
@@ -50,7 +50,7 @@ def hover_lin(model):
 
 # --- linearization -------------------------------------------------------------------
 
-# MODEL.md §7 item 15 (hover, E123 states, NED, central differences of §8),
+# docs/model.md §7 item 15 (hover, E123 states, NED, central differences of §8),
 # plus the yaw entries of §1 / §7 item 6.
 SPOT_A = [  # (row = d/dt of, column = w.r.t., value, abs tolerance)
     ("v_x", "pitch_r", -9.81, 1e-4),
@@ -99,7 +99,7 @@ def test_hover_A_kinematics_and_trim(hover_lin):
 
 
 def test_state_maps_round_trip():
-    """Controller ↔ simulator state with a yawed, tilted reference frame (MODEL.md §8 mapping)."""
+    """Controller ↔ simulator state with a yawed, tilted reference frame (docs/model.md §8 mapping)."""
     rng = np.random.default_rng(7)
     R_ir = rot3(0.7).T @ rot2(0.2).T              # r: heading 0.7 rad, pitched
     xc = np.concatenate([[0.3, -0.2, 0.5], rng.normal(size=3), [350, 360, 370, 380],
@@ -143,7 +143,7 @@ def test_continuous_design_holds_at_the_250_hz_loop(schedule):
 
 
 def test_hover_closed_loop_and_gain_structure(schedule):
-    """MODEL.md §8: poles −1.02 … |s| = 18.4, min ζ 0.751; K structure of motor 1."""
+    """docs/model.md §8: poles −1.02 … |s| = 18.4, min ζ 0.751; K structure of motor 1."""
     i, j = 0, 1                                      # V = 0, Vz = 0
     assert (schedule.speeds[i], schedule.climbs[j]) == (0.0, 0.0)
     poles = schedule.poles["hover"][i, j]
@@ -165,7 +165,7 @@ def test_hover_closed_loop_and_gain_structure(schedule):
 
 
 def test_operator_and_automatic_closed_loop(schedule):
-    """MODEL.md §8 "Modes" table."""
+    """docs/model.md §8 "Modes" table."""
     def figures(mode, V, Vz):
         i = list(schedule.speeds).index(V)
         j = list(schedule.climbs).index(Vz)
@@ -296,7 +296,7 @@ def test_corrupt_cache_file_is_redesigned(tmp_path, caplog):
     assert design_schedule(cache_directory=tmp_path).from_cache       # repaired on disk
 
 
-# --- closed loop on the nonlinear model (MODEL.md §8 "Closed-loop checks") --------------
+# --- closed loop on the nonlinear model (docs/model.md §8 "Closed-loop checks") --------------
 
 def test_paper_test_4_1_twenty_degree_error(schedule, model):
     """20° E123 error in all three axes from hover, hover K, RK4 2 ms with ZOH, 6 s."""
@@ -313,10 +313,10 @@ def test_paper_test_4_1_twenty_degree_error(schedule, model):
     assert np.all((run.u_raw[run.t[:-1] >= 0.5] > 0.0) & (run.u_raw[run.t[:-1] >= 0.5] < 12.6))
     np.testing.assert_allclose(run.u[250], hover.voltage_V, atol=0.5)
     excursion = np.abs(run.x[:, 0:3]).max(axis=0)
-    assert 0.2 < excursion.max() < 0.45                        # MODEL.md: 0.32 m (y)
+    assert 0.2 < excursion.max() < 0.45                        # docs/model.md: 0.32 m (y)
     assert np.argmax(excursion) == 1
     assert np.hypot(run.x[:, 0], run.x[:, 1]).max() == pytest.approx(0.37, abs=0.03)
-    # at 6 s: MODEL.md says within 0.02° and 2 mm.  We measure 0.015° and 2.01 mm (y);
+    # at 6 s: docs/model.md says within 0.02° and 2 mm.  We measure 0.015° and 2.01 mm (y);
     # the position is the tail of the slowest pole (−1.02 rad/s, e^(−6.1) ≈ 2e−3 of the
     # excursion), so a hair of difference in the transient moves it: assert 3 mm.
     assert ang_deg[-1] < 0.02
@@ -325,7 +325,7 @@ def test_paper_test_4_1_twenty_degree_error(schedule, model):
 
 @pytest.fixture(scope="module")
 def stick_runs(cache_root):
-    """Operator mode, −5° pitch stick for 6 s, then level; 8 s, RK4 4 ms (MODEL.md §8)."""
+    """Operator mode, −5° pitch stick for 6 s, then level; 8 s, RK4 4 ms (docs/model.md §8)."""
     R_stick = rot2(math.radians(-5.0)).T                  # R_ir = [R2(−5°)]ᵀ: r nose down
 
     def reference(t):
@@ -373,7 +373,7 @@ def test_operator_stick_simple_thrust_model(stick_runs):
 
 
 def test_operator_stick_no_gyro_matches_extended(stick_runs):
-    """MODEL.md §8: identical to four digits in this symmetric manoeuvre."""
+    """docs/model.md §8: identical to four digits in this symmetric manoeuvre."""
     for name in ("distance", "speed", "omega_mean"):
         assert stick_runs["no_gyro"][name] == pytest.approx(stick_runs["extended"][name],
                                                             rel=1e-4)
@@ -424,7 +424,7 @@ def test_cli_design_text_and_user_error(tmp_path):
 
 
 def test_design_layer_imports_only_sitl_model():
-    """ARCHITECTURE.md: the autopilot may use sitl.model for design, nothing else of sitl."""
+    """docs/architecture.md: the autopilot may use sitl.model for design, nothing else of sitl."""
     import ast
 
     import autopilot

@@ -3,7 +3,7 @@
 Truth trajectories are built here from a kinematic path (position, velocity,
 acceleration, heading); the attitude is the multirotor's (thrust along the
 required specific force, nose along the given heading).  Sensors follow the
-MODEL.md §9 figures from a seeded ``numpy.random.Generator``:
+docs/model.md §9 figures from a seeded ``numpy.random.Generator``:
 
 * IMU 250 Hz: gyro white 1e-4 rad/s/√Hz (σ = N/√Δt), bias ±0.003 rad/s per
   axis (full magnitude, random sign) with a 4e-5 rad/s²/√Hz walk; accel white

@@ -33,7 +33,7 @@ def linear_rotor(f: RotorSpeedFilter, omega, u):
 
 def test_needs_every_rotor_once_then_tracks_a_step_without_lag(schedule):
     f = RotorSpeedFilter(schedule)
-    assert -9.0 < f.a[0] < -7.5 and 500.0 < f.b[0] < 570.0       # MODEL.md §7.15: −8.30, 535.3
+    assert -9.0 < f.a[0] < -7.5 and 500.0 < f.b[0] < 570.0       # docs/model.md §7.15: −8.30, 535.3
     for k in range(3):
         f.correct(k, f.omega_h[k])
         assert f.value() is None                                  # rotor 4 not seen yet

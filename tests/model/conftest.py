@@ -1,10 +1,10 @@
-"""Shared fixtures of the plant-model tests (MODEL.md of the design brief).
+"""Shared fixtures of the plant-model tests (docs/model.md).
 
-Every expected number in these tests is copied from MODEL.md as a constant,
+Every expected number in these tests is copied from docs/model.md as a constant,
 with the section it comes from; nothing here reads the design brief.
 
 The tolerance of a check that quotes a *computed* number is derived from the
-digits MODEL.md prints: ``printed(value, "0.041")`` accepts anything that
+digits docs/model.md prints: ``printed(value, "0.041")`` accepts anything that
 rounds to 0.041, i.e. half a unit of the last printed digit.
 """
 
@@ -22,16 +22,16 @@ from sitl.model import Model
 from sitl.model import dynamics as dyn
 from sitl.model.rotor import rotor_loads
 
-RHO = 1.225   # MODEL.md §6, sea-level density used by every check
+RHO = 1.225   # docs/model.md §6, sea-level density used by every check
 
 
 def _printed(value: float, text: str) -> None:
-    """Assert that ``value`` rounds to the number MODEL.md prints as ``text``."""
+    """Assert that ``value`` rounds to the number docs/model.md prints as ``text``."""
     expected = Decimal(text.replace("\u2212", "-"))
     half_unit = 0.5 * 10.0 ** expected.as_tuple().exponent
     tol = half_unit * (1.0 + 1e-9)
     assert abs(value - float(expected)) <= tol, (
-        f"{value!r} does not round to MODEL.md's {text} (tolerance ±{half_unit:g})")
+        f"{value!r} does not round to docs/model.md's {text} (tolerance ±{half_unit:g})")
 
 
 @pytest.fixture(scope="session")
@@ -72,7 +72,7 @@ def thrust_h(hover) -> float:
 
 @pytest.fixture(scope="session")
 def v_h(model, thrust_h) -> float:
-    """Hover induced velocity sqrt(T_h/(2 rho A)) (MODEL.md §3.2)."""
+    """Hover induced velocity sqrt(T_h/(2 rho A)) (docs/model.md §3.2)."""
     return math.sqrt(thrust_h / (2.0 * RHO * model.c.disk_area))
 
 
@@ -95,7 +95,7 @@ def _loads(c, s, omega, v_hub=(0.0, 0.0, 0.0), w_b=(0.0, 0.0, 0.0), rho=RHO,
     moment = np.array(out[3:6])
     k_beta = c.k_beta_per_omega2 * max(omega, c.omega_min) ** 2
     scale = min(1.0, (omega / c.omega_min) ** 2)
-    # M_hub = k_β (t × k3) = k_β (t_y, -t_x, 0)  (MODEL.md §4.4)
+    # M_hub = k_β (t × k3) = k_β (t_y, -t_x, 0)  (docs/model.md §4.4)
     tilt = np.array([-moment[1], moment[0]]) / (k_beta * scale) if k_beta > 0 else np.zeros(2)
     inv_n = 1.0 / math.sqrt(1.0 + tilt @ tilt)
     h_force = force[0:2] - out[7] * tilt * inv_n
@@ -118,7 +118,7 @@ def omega_for_thrust(model, omega_h):
             return _loads(c, -1.0, omega, (v_inplane, 0.0, -v_climb)).thrust - thrust
         # T(Ω) increases monotonically at fixed V_c; near z = -2 it touches the
         # target with a vanishing slope (the windmill branch's vertical tangent,
-        # MODEL.md §3.3), hence the generous iteration limit.
+        # docs/model.md §3.3), hence the generous iteration limit.
         return brentq(f, c.omega_min, 10.0 * omega_h, xtol=1e-12, maxiter=500)
 
     return solve
@@ -132,5 +132,5 @@ def inertia(model) -> np.ndarray:
 
 @pytest.fixture
 def env():
-    """MODEL.md §7 common setup: V_bus = 12.6 V constant, still air, no ground."""
+    """docs/model.md §7 common setup: V_bus = 12.6 V constant, still air, no ground."""
     return dyn.default_env()

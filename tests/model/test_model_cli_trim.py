@@ -1,6 +1,6 @@
 """``quadsitl trim`` as a user runs it: a subprocess, JSON out, one-line errors.
 
-Expected numbers from MODEL.md §6 and §8.
+Expected numbers from docs/model.md §6 and §8.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Blade flapping: MODEL.md §4 and §7 checks 11-12.
+"""Blade flapping: docs/model.md §4 and §7 checks 11-12.
 
 The tilt vector t_j of a rotor is read back from its hub moment,
 M_hub = k_β (t × k3) (§4.4), by the ``loads`` fixture.
@@ -82,10 +82,10 @@ def test_flapping_constants(model, printed):
 
 # --- §7.12, §4.3: against the 3-D blade simulation -----------------------------------------
 
-OMEGA_SIM = 361.0        # rad/s, MODEL.md §4.3 setup
+OMEGA_SIM = 361.0        # rad/s, docs/model.md §4.3 setup
 LAMBDA_FWD = 0.05        # uniform inflow for the V = 6 m/s case
 
-# MODEL.md §4.3 table: simulated tilt vector t = (t_x, t_y)
+# docs/model.md §4.3 table: simulated tilt vector t = (t_x, t_y)
 SIMULATED = {
     ("q", -1.0): (+0.01256, -0.00277),
     ("q", +1.0): (+0.01256, +0.00277),

@@ -1,4 +1,4 @@
-"""Attitude conventions: MODEL.md §1 (E123 angles, Eq. 3) and §7 check 7."""
+"""Attitude conventions: docs/model.md §1 (E123 angles, Eq. 3) and §7 check 7."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from sitl.model import dynamics as dyn
 from sitl.model.frames import (dcm_br_from_e123, dcm_from_quat, e123_from_dcm_br, e123_rates,
                                quat_from_dcm, quat_multiply, rot1, rot2, rot3)
 
-# MODEL.md §7 check 7
+# docs/model.md §7 check 7
 ANGLES = (0.3, -0.2, 0.5)            # (roll_r, pitch_r, yaw_r), rad
 W_BR = np.array([0.4, -0.7, 1.1])    # ω_{b/r}, body, rad/s
 

@@ -1,4 +1,4 @@
-"""Ground contact: MODEL.md §9 (spring-damper legs, Coulomb friction, never pulling)."""
+"""Ground contact: docs/model.md §9 (spring-damper legs, Coulomb friction, never pulling)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ from sitl.model import dynamics as dyn
 from sitl.model.frames import dcm_from_quat
 
 DT = 1e-3            # s, the plant's 1 kHz physics step (substeps inside while in contact)
-GEAR_DEPTH = 0.10    # m, MODEL.md §9: gear points 0.1 m below the CoM
-K_LEG = 3.1e5        # N/m per leg, MODEL.md §9
-MU_F = 0.5           # MODEL.md §9
+GEAR_DEPTH = 0.10    # m, docs/model.md §9: gear points 0.1 m below the CoM
+K_LEG = 3.1e5        # N/m per leg, docs/model.md §9
+MU_F = 0.5           # docs/model.md §9
 
 
 @pytest.fixture
@@ -56,7 +56,7 @@ def test_resting_vehicle_settles_without_drift(model, ground_env, printed):
     assert np.all(np.abs(x[dyn.X_W:dyn.X_W + 3]) < 1e-12)
     force = model.aux[dyn.AUX_GROUND_FORCE:dyn.AUX_GROUND_FORCE + 3]
     assert force[2] == pytest.approx(-c.mass * c.g, rel=1e-6) and model.aux[dyn.AUX_CONTACT] == 4
-    # the accelerometer truth at rest is (0, 0, −g) (MODEL.md §9)
+    # the accelerometer truth at rest is (0, 0, −g) (docs/model.md §9)
     assert np.allclose(model.aux[dyn.AUX_SPECIFIC_FORCE:dyn.AUX_SPECIFIC_FORCE + 3],
                        (0.0, 0.0, -c.g), atol=1e-6)
 

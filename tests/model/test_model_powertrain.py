@@ -1,4 +1,4 @@
-"""Motor, ESC and battery: MODEL.md §5, the §6 motor and vehicle figures, §7 checks 14 and 16."""
+"""Motor, ESC and battery: docs/model.md §5, the §6 motor and vehicle figures, §7 checks 14 and 16."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def test_no_load_speed(model, printed):
 def test_motor_step_response(model, loads, omega_h, u_h, printed):
     """§7.14: shaft fixed (I_w Ω̇ = G_m − Q), 0.1 V step from hover: 63 % rise in 120 ± 2 ms.
 
-    Explicit Euler at 1e−4 s as MODEL.md (computed 119.9 ms); 63 % is 1 − 1/e.
+    Explicit Euler at 1e−4 s as docs/model.md (computed 119.9 ms); 63 % is 1 − 1/e.
     """
     c = model.c
     u = u_h + 0.1

@@ -1,4 +1,4 @@
-"""Rigid body with rotor momentum: MODEL.md §7 checks 1-6 and the §1 sign tables.
+"""Rigid body with rotor momentum: docs/model.md §7 checks 1-6 and the §1 sign tables.
 
 "Aero off" (§7 common setup) is the kernel option ``Constants.aero_off``: no
 rotor loads and no body drag, the motors still act.
@@ -16,7 +16,7 @@ from sitl.model import Model, load_vehicle, make_state
 from sitl.model import dynamics as dyn
 from sitl.model.frames import dcm_from_quat
 
-# MODEL.md §7, common setup: the hover trim of check 1.
+# docs/model.md §7, common setup: the hover trim of check 1.
 OMEGA_H = 361.0866      # rad/s
 U_H = 4.46331           # V
 
@@ -138,7 +138,7 @@ def test_paper_spin_equation_breaks_angular_momentum(model, inertia, env, printe
     x = _rk4_run(paper, x0.copy(), 1e-4, 5000)
     drift = np.linalg.norm(_momentum_ned(c, x, inertia) - h0) / np.linalg.norm(h0)
     printed(drift, "2.4e-2")
-    assert drift > 1e-9                        # fails check 3, as MODEL.md says it must
+    assert drift > 1e-9                        # fails check 3, as docs/model.md says it must
 
 
 # --- check 4 ------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Rotor aerodynamics of one rotor: MODEL.md §3, the §6 sweep tables and §7 checks 8, 9, 10, 13.
+"""Rotor aerodynamics of one rotor: docs/model.md §3, the §6 sweep tables and §7 checks 8, 9, 10, 13.
 
 Single-rotor loads come from the kernel ``rotor_loads`` through the ``loads``
 fixture; the hub velocity (v_hub, body axes) sets V_c = −v_hub,z and V_ip.
@@ -14,7 +14,7 @@ import pytest
 from sitl.model.rotor import (BLEND_SA, VRS_LINEAR, vrs_polynomial, w_axial, w_glauert,
                               w_induced)
 
-# MODEL.md §3.3: Leishman's VRS polynomial
+# docs/model.md §3.3: Leishman's VRS polynomial
 KAPPA, C1, C2, C3, C4 = 1.15, -1.125, -1.372, -1.718, -0.655
 
 
@@ -129,7 +129,7 @@ def test_glauert_root_is_unique_wherever_the_blend_uses_it():
     """§3.4 property 3 on the 81×121 grid x = 0..4, z = −4..2 (step 0.05): 317 points, none used.
 
     F(λ̃) is monotonic iff x² > z²/8, i.e. x/|z| > s_a = 1/(2√2), and the blend
-    weight β is zero up to s_a.  The 317 points of MODEL.md have two or more
+    weight β is zero up to s_a.  The 317 points of docs/model.md have two or more
     transversal roots; at (0, −2) the climb-side root w = 1 is a double root
     (the VRS/windmill junction) and is not counted among them.
     """
@@ -324,7 +324,7 @@ def _numerical_bet(c, omega, v_ip, u_p, n_r=400, n_psi=720, rho=1.225):
     Returns (T, H, P_shaft).
     """
     R = c.R
-    n_b = 2                                                   # MODEL.md §6
+    n_b = 2                                                   # docs/model.md §6
     chord = c.sigma * math.pi * R / n_b
     r = (np.arange(n_r) + 0.5) / n_r * R
     psi = (np.arange(n_psi) + 0.5) / n_psi * 2.0 * math.pi

@@ -1,4 +1,4 @@
-"""Working points: MODEL.md §6 steady-flight trims, §2 simple_thrust, §7 check 10, §8 trim rules."""
+"""Working points: docs/model.md §6 steady-flight trims, §2 simple_thrust, §7 check 10, §8 trim rules."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from sitl.model import Model, TrimError, make_state
 from sitl.model import dynamics as dyn
 from sitl.model.frames import dcm_br_from_e123, quat_from_dcm
 
-# MODEL.md §6 "Steady-flight trims": (V, V_z) → extended (pitch deg, mean Ω, P_el W),
+# docs/model.md §6 "Steady-flight trims": (V, V_z) → extended (pitch deg, mean Ω, P_el W),
 # simplified (pitch deg, mean Ω).
 TRIMS = [
     ((0.0, 0.0), ("0.00", "361.09", "90.9"), ("0.00", "361.09")),   # "0°": column precision
@@ -132,13 +132,13 @@ def test_excess_power_climb(model, simple_model, trims, omega_h, u_h, env, print
 def test_exact_zero_rotor_positions_do_not_change_trims(model):
     """§1: hub positions with cos 270°-sized residues (1e−17) give the same trims.
 
-    MODEL.md computed Ω within 4.1e−12 rad/s.  The '+' layout is stored with exact zeros; the residues of a cos/sin layout
+    docs/model.md computed Ω within 4.1e−12 rad/s.  The '+' layout is stored with exact zeros; the residues of a cos/sin layout
     must not put the inner Glauert solve on a degenerate branch (§3.6 step 5).
     """
     c = model.c
     assert np.count_nonzero(c.rotor_pos[:, 0:2]) == 4             # exact 0 and ±l
     chi = np.radians([0.0, 90.0, 180.0, 270.0])
-    l, h = 0.30, 0.03                                             # MODEL.md §1
+    l, h = 0.30, 0.03                                             # docs/model.md §1
     residues = np.column_stack([l * np.cos(chi), l * np.sin(chi), np.full(4, -h)])
     assert 0 < np.max(np.abs(residues - c.rotor_pos)) < 1e-16
     other = Model()

@@ -1,4 +1,4 @@
-"""The vehicle file: every bad key is a ConfigError naming the key and the file (STYLE.md, Config).
+"""The vehicle file: every bad key is a ConfigError naming the key and the file (docs/architecture.md, Config).
 
 Each case copies the default ``sitl/vehicles/zawiski2014.yaml`` with one change.
 """
@@ -45,7 +45,7 @@ def test_unknown_key(tmp_path):
 
 
 def test_misspelled_key_is_not_ignored(tmp_path):
-    """A misspelled key must be an error, never a silent default (STYLE.md)."""
+    """A misspelled key must be an error, never a silent default. """
     path = _variant(tmp_path, "  substeps: 10", "  sub_steps: 10")
     assert _error(path).key == "ground.sub_steps"
 

@@ -79,7 +79,7 @@ def test_actuators(tmp_path_factory):
 def test_model_comparison(tmp_path_factory):
     r = _run(tmp_path_factory, "model-comparison")
     assert_holds(r, "no-gyro ≈ extended", "rotor speeds in the hover-to-forward transition")
-    # the reference implementation's numbers (MODEL.md §8): Ω falls 361 → 350 (extended)
+    # the reference implementation's numbers (docs/model.md §8): Ω falls 361 → 350 (extended)
     # and rises to 362.3 (simple_thrust)
     assert r.metrics["extended: omega_at_6s"] == pytest.approx(350.0, abs=1.5)
     assert r.metrics["simple_thrust: omega_at_6s"] == pytest.approx(362.3, abs=1.0)
@@ -95,7 +95,7 @@ def test_gust_hover(gust_hover):
                  "Z moves although the gust is horizontal")
 
 
-@pytest.mark.xfail(strict=True, reason="the hover LQR has no position integral (MODEL.md §8): "
+@pytest.mark.xfail(strict=True, reason="the hover LQR has no position integral (docs/model.md §8): "
                    "the held 4.6 m/s gust leaves a steady ~1 m offset, beyond the 0.5 m we "
                    "take for 'spot held'")
 def test_gust_hover_spot_held(gust_hover):

@@ -1,4 +1,4 @@
-"""ISA troposphere (MODEL.md §9): values against the standard table, inverse, hydrostatics."""
+"""ISA troposphere (docs/model.md §9): values against the standard table, inverse, hydrostatics."""
 
 import math
 
@@ -11,7 +11,7 @@ def test_sea_level():
     T, p, rho = isa(0.0)
     assert T == 288.15
     assert p == 101325.0
-    assert round(rho, 4) == 1.2250          # MODEL.md §6: 1.225 kg/m^3
+    assert round(rho, 4) == 1.2250          # docs/model.md §6: 1.225 kg/m^3
     assert all(type(x) is float for x in (T, p, rho))
 
 

@@ -1,4 +1,4 @@
-"""Sensor models (MODEL.md §9): noise statistics, quantization, geometry, GPS timing, failures."""
+"""Sensor models (docs/model.md §9): noise statistics, quantization, geometry, GPS timing, failures."""
 
 import dataclasses
 import math

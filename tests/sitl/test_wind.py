@@ -1,6 +1,6 @@
 """Wind model: steady wind, Dryden turbulence (MIL-F-8785C), discrete gusts.
 
-MODEL.md §9 and the paper's §4.5.  Every expected number below is written out
+docs/model.md §9 and the paper's §4.5.  Every expected number below is written out
 by hand (or from a closed form) rather than produced by the code under test.
 """
 
