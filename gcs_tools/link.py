@@ -87,12 +87,16 @@ class SourceStats:
 
 
 def parse_connect(url: str) -> tuple[str, str, int]:
-    """(kind, host, port) of a UDP connection string; kind 'other' for the rest."""
+    """(kind, host, port) of a UDP connection string; kind 'other' for the rest.
+
+    ``udpin:HOST:0`` listens on a port the system picks (``Link.sock.getsockname()``).
+    """
     for prefix, kind in (("udpin:", "udpin"), ("udp:", "udpin"), ("udpout:", "udpout")):
         if url.startswith(prefix):
             rest = url[len(prefix):]
             host, sep, port = rest.rpartition(":")
-            if not sep or not port.isdigit() or not 0 < int(port) < 65536:
+            lowest = 0 if kind == "udpin" else 1
+            if not sep or not port.isdigit() or not lowest <= int(port) < 65536:
                 raise LinkError(f"bad connection string {url!r}: expected {prefix}HOST:PORT")
             return kind, host or "0.0.0.0", int(port)
     return "other", url, 0

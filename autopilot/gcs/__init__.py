@@ -35,9 +35,13 @@ __all__ = ["GcsConfig", "GcsFace", "attach"]
 def attach(ap, args) -> GcsFace:
     """The face for ``ap``, configured by ``quadsitl autopilot``'s options."""
     from .signing import load_key
+    gcs_port = getattr(args, "gcs_port", None) or 14550
+    if not 1 <= gcs_port <= 65535:
+        raise ValueError(f"--gcs-port {gcs_port}: a UDP port is 1..65535")
     key = load_key(args.signing_key) if getattr(args, "signing_key", None) else None
     cfg = GcsConfig(instance=args.instance, identity=getattr(args, "identity", "px4"),
                     bind_host=getattr(args, "gcs_bind", "127.0.0.1"), signing_key=key,
                     run_dir=Path(args.run_dir) if getattr(args, "run_dir", None) else None,
-                    state_dir=getattr(args, "state_dir", None))
+                    state_dir=getattr(args, "state_dir", None),
+                    gcs_remote_port=gcs_port)
     return GcsFace(ap, cfg)

@@ -1,0 +1,649 @@
+"""Fly quadsitl from a test: a lockstep vehicle on ports of its own, driven over MAVLink.
+
+:class:`SitlVehicle` starts ``quadsitl up --lockstep`` as a real process on an
+instance whose ports are free, and talks to it the way any ground tool does:
+MAVLink 2 over UDP through pymavlink. It is what the pytest plugin
+(:mod:`gcs_tools.pytest_plugin`) hands to a test, and it works without pytest
+too::
+
+    with SitlVehicle(run_dir="runs/t1", seed=3) as v:
+        v.arm()
+        v.takeoff(5.0)
+        v.wait_until(lambda s: s.relative_alt_m > 4.5, sim_s=30, what="reach 4.5 m")
+
+Ports and links
+    The vehicle is instance N (system id 1+N), with PX4's layout: plant HIL port
+    4560+N, API port 14540+N, ground-station link 18570+N. The API port is left
+    to the code under test (``api_url`` for MAVSDK, ``pymavlink_url`` for
+    pymavlink). This object listens on a UDP port of its own, to which the
+    autopilot's ground-station link sends (``--gcs-port``), so it never takes a
+    port a user's tool wants and never hears another vehicle. It sends no
+    HEARTBEAT: it is an observer and a command client, not a ground station
+    whose loss could trigger a failsafe. Another ground tool may join the
+    ground-station link at ``gcs_url``.
+
+Instances
+    A free instance is taken under an exclusive lock file per instance in the
+    temporary directory, and only if its four ports bind. Concurrent test
+    processes (pytest-xdist workers, two CI jobs) therefore never pick the same
+    instance, and a ``quadsitl up`` or PX4 SITL already running is stepped
+    around.
+
+Time
+    Every wait is on the vehicle's simulated clock (``time_boot_ms`` of its
+    telemetry), so a wait means the same on a busy and an idle machine. A wall
+    clock limit only guards against a simulator that stopped advancing.
+
+Lifetime
+    ``quadsitl up`` runs in a process group of its own and gets SIGTERM if this
+    process dies, by any signal (Linux ``PR_SET_PDEATHSIG``); ``close()`` stops
+    it and frees its ports.
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import errno
+import fcntl
+import inspect
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+from . import px4
+from .link import Link, decode_text, mavlink
+from .vehicle import Target, run_command, set_mode_command
+
+PLANT_COMPONENT = 25                 # the plant's SIM_* parameters (MAV_COMP_ID_USER1)
+READY_TIMEOUT_S = 300.0              # the first start compiles the model's kernels
+STOP_TIMEOUT_S = 20.0
+# PX4's layout allows instances 0..39; 10 is skipped because its API port is 14550,
+# the ground-station port; 0 is left to the user's own `quadsitl up`.
+INSTANCES = [i for i in range(1, 40) if i != 10]
+PORT_BASES = {"plant HIL": 4560, "ground-station link": 18570, "API link": 14580,
+              "API remote": 14540}
+
+
+class SitlError(RuntimeError):
+    """The simulator could not be started, or stopped while in use."""
+
+
+class WaitTimeout(AssertionError):
+    """What a test waited for did not happen within its simulated time."""
+
+
+class CommandRefused(AssertionError):
+    """The vehicle refused a command (or never answered it)."""
+
+
+# --- instances ---------------------------------------------------------------------------------
+def _port_free(port: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def instance_ports(instance: int) -> dict[str, int]:
+    return {name: base + instance for name, base in PORT_BASES.items()}
+
+
+class InstanceLease:
+    """An instance number held under an exclusive lock until :meth:`release`."""
+
+    def __init__(self, lock_dir: str | Path | None = None):
+        lock_dir = Path(lock_dir or Path(tempfile.gettempdir()) / "quadsitl-instances")
+        lock_dir.mkdir(parents=True, exist_ok=True)
+        # start the scan at a place of this process's own, so that workers starting
+        # together rarely contend for the same lock
+        start = os.getpid() % len(INSTANCES)
+        for k in range(len(INSTANCES)):
+            i = INSTANCES[(start + k) % len(INSTANCES)]
+            fd = os.open(lock_dir / f"instance{i}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                os.close(fd)
+                if exc.errno in (errno.EWOULDBLOCK, errno.EACCES):
+                    continue
+                raise
+            if all(_port_free(p) for p in instance_ports(i).values()):
+                self.instance, self._fd = i, fd
+                return
+            os.close(fd)                       # ports taken by a process not of ours
+        raise SitlError(f"no free quadsitl instance: instances {INSTANCES[0]}..{INSTANCES[-1]} "
+                        "are all locked or have a port in use")
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)                 # closing the file drops the lock
+            self._fd = None
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the parent dies (Linux), own process group."""
+    os.setpgrp()
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)         # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass                                           # not Linux: close() still stops it
+
+
+# --- what the vehicle says ------------------------------------------------------------------
+class VehicleState:
+    """The newest of what the vehicle reported, on its own clock (``t_s``).
+
+    Numbers are NaN until the message that carries them arrives, so a predicate such
+    as ``lambda s: s.relative_alt_m > 4.5`` is simply false until then.
+    """
+
+    def __init__(self) -> None:
+        nan3 = (math.nan, math.nan, math.nan)
+        self.t_s = 0.0                          # the vehicle's (simulated) time
+        self.armed = False
+        self.mode = "unknown"                   # PX4 name: 'hold', 'mission', 'land', ...
+        self.system_status: int | None = None   # MAV_STATE
+        self.landed_state: int | None = None    # MAV_LANDED_STATE
+        self.position_ned_m: tuple = nan3       # LOCAL_POSITION_NED, the estimate
+        self.velocity_ned_m_s: tuple = nan3
+        self.lat_deg = math.nan
+        self.lon_deg = math.nan
+        self.alt_m = math.nan                   # AMSL
+        self.relative_alt_m = math.nan          # above home
+        self.home_ned_m: tuple = nan3           # HOME_POSITION x, y, z
+        self.battery_remaining = math.nan       # fraction 0..1
+        self.mission_current: int | None = None
+        self.mission_reached: list[int] = []    # MISSION_ITEM_REACHED seqs, in order
+        self.statustexts: list[tuple[float, int, str]] = []   # (t_s, severity, text)
+
+    @property
+    def landed(self) -> bool:
+        return self.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+
+    @property
+    def in_air(self) -> bool:
+        return self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
+
+    def describe(self) -> str:
+        p = self.position_ned_m
+        pos = "unknown" if math.isnan(p[0]) else f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m NED"
+        landed = {None: "unknown"}.get(self.landed_state) or mavlink.enums[
+            "MAV_LANDED_STATE"][self.landed_state].name.replace("MAV_LANDED_STATE_", "").lower()
+        text = f"; last STATUSTEXT: '{self.statustexts[-1][2]}'" if self.statustexts else ""
+        return (f"t = {self.t_s:.2f} s, mode {self.mode}, {'armed' if self.armed else 'disarmed'}"
+                f", {landed}, position {pos}{text}")
+
+    def note(self, m, system: int, autopilot_component: int) -> None:
+        if m.get_srcSystem() != system:
+            return
+        kind = m.get_type()
+        ours = m.get_srcComponent() == autopilot_component
+        tb = getattr(m, "time_boot_ms", None)
+        if tb is not None and ours:
+            self.t_s = max(self.t_s, tb * 1e-3)
+        if kind == "HEARTBEAT" and ours:
+            self.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.system_status = m.system_status
+            if m.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                self.mode = (px4.mode_name(m.custom_mode) if m.autopilot == mavlink.MAV_AUTOPILOT_PX4
+                             else f"custom {m.custom_mode}")
+        elif kind == "EXTENDED_SYS_STATE":
+            self.landed_state = m.landed_state
+        elif kind == "LOCAL_POSITION_NED":
+            self.position_ned_m = (m.x, m.y, m.z)
+            self.velocity_ned_m_s = (m.vx, m.vy, m.vz)
+        elif kind == "GLOBAL_POSITION_INT":
+            self.lat_deg, self.lon_deg = m.lat * 1e-7, m.lon * 1e-7
+            self.alt_m, self.relative_alt_m = m.alt * 1e-3, m.relative_alt * 1e-3
+        elif kind == "HOME_POSITION":
+            self.home_ned_m = (m.x, m.y, m.z)
+        elif kind == "SYS_STATUS" and m.battery_remaining >= 0:
+            self.battery_remaining = m.battery_remaining / 100.0
+        elif kind == "MISSION_CURRENT":
+            self.mission_current = m.seq
+        elif kind == "MISSION_ITEM_REACHED":
+            if not self.mission_reached or self.mission_reached[-1] != m.seq:
+                self.mission_reached.append(m.seq)
+        elif kind == "STATUSTEXT":
+            self.statustexts.append((self.t_s, m.severity, decode_text(m.text)))
+            del self.statustexts[:-200]
+
+
+class _ObservedLink(Link):
+    """A :class:`Link` that shows every message it receives to an observer first, so the
+    state stays current while a command or a mission transfer is waiting for its answer."""
+
+    def __init__(self, url: str, observer, **kw):
+        super().__init__(url, **kw)
+        self._observer = observer
+
+    def recv(self, timeout: float = 0.0) -> list:
+        msgs = super().recv(timeout)
+        for m in msgs:
+            self._observer(m)
+        return msgs
+
+
+def _describe_predicate(predicate) -> str:
+    try:
+        src = inspect.getsource(predicate).strip()
+    except (OSError, TypeError):
+        return getattr(predicate, "__name__", repr(predicate))
+    if "lambda" in src:
+        src = src[src.index("lambda"):]
+        depth = 0
+        for k, ch in enumerate(src):             # cut at the lambda's own end
+            depth += ch in "([{"
+            depth -= ch in ")]}"
+            if depth < 0 or (depth == 0 and ch == ","):
+                src = src[:k]
+                break
+    return src.strip()
+
+
+# --- the vehicle ------------------------------------------------------------------------------
+class SitlVehicle:
+    """One simulated vehicle in lockstep, and a MAVLink client of it.
+
+    Parameters
+    ----------
+    run_dir
+        Where ``quadsitl up`` writes its logs (``plant.log``, ``autopilot.log``,
+        ``truth.npy``, ``control.npy``, ``gcs.tlog``) and this object its ``up.log``.
+    seed
+        The plant's random seed (sensor noise, turbulence): same seed, same flight.
+    vehicle, design_vehicle
+        Vehicle files for the plant and for the controller's design (default the paper's).
+    estimator
+        ``"ekf"`` (the simulated sensors, as ``quadsitl up``) or ``"truth"``.
+    initial_state
+        A mapping as in an ``--initial-state`` file, or the path of one; the vehicle
+        then starts there, in the air if it says ``airborne: true``.
+    wind_m_s
+        Steady wind (north, east, down) in m/s, the air's velocity in NED, set before
+        the vehicle is handed over.
+    speed
+        Pace lockstep to this factor of real time (default: as fast as it runs).
+    up_args
+        Further ``quadsitl up`` arguments, e.g. ``("--variant", "no_gyro")``.
+    """
+
+    def __init__(self, run_dir: str | Path, *, seed: int = 0, vehicle: str | Path | None = None,
+                 design_vehicle: str | Path | None = None, estimator: str = "ekf",
+                 initial_state=None, wind_m_s: tuple | None = None,
+                 speed: float | None = None, up_args: tuple = (), lock_dir=None):
+        if estimator not in ("ekf", "truth"):
+            raise ValueError(f"estimator {estimator!r}: 'ekf' or 'truth'")
+        self.run_dir = Path(run_dir)
+        self.seed, self.estimator = seed, estimator
+        self._wind = wind_m_s
+        self._settings = dict(vehicle=vehicle, design_vehicle=design_vehicle,
+                              initial_state=initial_state, speed=speed, up_args=tuple(up_args))
+        self._lock_dir = lock_dir
+        self.state = VehicleState()
+        self.proc: subprocess.Popen | None = None
+        self.link: _ObservedLink | None = None
+        self.target: Target | None = None
+        self.lease: InstanceLease | None = None
+        self._up_log = None
+
+    # --- where to connect ---------------------------------------------------------------------
+    @property
+    def instance(self) -> int:
+        return self.lease.instance
+
+    @property
+    def system_id(self) -> int:
+        return 1 + self.instance
+
+    @property
+    def api_port(self) -> int:
+        return 14540 + self.instance
+
+    @property
+    def api_url(self) -> str:
+        """The API port as MAVSDK names it (``System.connect`` / ``Mavsdk``)."""
+        return f"udpin://0.0.0.0:{self.api_port}"
+
+    @property
+    def pymavlink_url(self) -> str:
+        """The API port for ``mavutil.mavlink_connection`` (and ``quadsitl ... --connect``)."""
+        return f"udpin:127.0.0.1:{self.api_port}"
+
+    @property
+    def gcs_url(self) -> str:
+        """The ground-station link, for a further ground tool (e.g. ``mavproxy.py
+        --master=...``): it answers every peer that sends it a valid frame."""
+        return f"udpout:127.0.0.1:{18570 + self.instance}"
+
+    @property
+    def ports(self) -> dict[str, int]:
+        return instance_ports(self.instance)
+
+    # --- lifetime -------------------------------------------------------------------------------
+    def start(self) -> "SitlVehicle":
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.lease = InstanceLease(self._lock_dir)
+        try:
+            self._start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _argv(self, gcs_port: int) -> list[str]:
+        s = self._settings
+        argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep",
+                "--instance", str(self.instance), "--seed", str(self.seed),
+                "--estimator", self.estimator, "--run-dir", str(self.run_dir)]
+        if s["vehicle"]:
+            argv += ["--vehicle", str(s["vehicle"])]
+        if s["design_vehicle"]:
+            argv += ["--design-vehicle", str(s["design_vehicle"])]
+        if s["speed"]:
+            argv += ["--speed", str(s["speed"])]
+        init = s["initial_state"]
+        if init is not None:
+            if not isinstance(init, (str, Path)):
+                path = self.run_dir / "initial_state.yaml"
+                path.write_text(yaml.safe_dump(dict(init)))
+                init = path
+            argv += ["--initial-state", str(init)]
+        # parameters a test sets must not persist into the next test's vehicle
+        argv += [f"--autopilot-arg=--state-dir={self.run_dir / 'state'}",
+                 f"--autopilot-arg=--gcs-port={gcs_port}"]
+        return argv + list(s["up_args"])
+
+    def _start(self) -> None:
+        self.link = _ObservedLink("udpin:127.0.0.1:0", self._observe, heartbeat=False,
+                                  tlog=self.run_dir / "harness.tlog")
+        self.link.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        gcs_port = self.link.sock.getsockname()[1]
+        self.argv = self._argv(gcs_port)
+        self._up_log = open(self.run_dir / "up.log", "w")
+        self.proc = subprocess.Popen(self.argv, stdout=self._up_log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+        _LIVE.add(self)
+        ready = self.run_dir / "ready-autopilot"
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not ready.exists():
+            self._check_alive()
+            if time.monotonic() > deadline:
+                raise SitlError(f"the vehicle was not ready within {READY_TIMEOUT_S:.0f} s "
+                                f"(logs in {self.run_dir})")
+            time.sleep(0.05)
+        hb = None
+        deadline = time.monotonic() + 60.0
+        while hb is None:
+            for m in self.link.recv(0.1):
+                if (m.get_type() == "HEARTBEAT" and m.get_srcSystem() == self.system_id
+                        and m.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1):
+                    hb = m
+            self._check_alive()
+            if hb is None and time.monotonic() > deadline:
+                raise SitlError("no HEARTBEAT from the autopilot on the harness link")
+        self.target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
+        self.state.note(hb, self.target.system, self.target.component)
+        if self._wind is not None:
+            self.set_wind(*self._wind)
+
+    def _observe(self, m) -> None:
+        if self.target is not None:
+            self.target.note(m)
+            self.state.note(m, self.target.system, self.target.component)
+
+    def _check_alive(self) -> None:
+        if self.proc is not None and self.proc.poll() is not None:
+            raise SitlError(f"quadsitl up exited with status {self.proc.returncode}:\n"
+                            + self.log_tail())
+
+    def close(self) -> None:
+        """Stop the simulator (SIGTERM, then SIGKILL) and free its ports and instance."""
+        _LIVE.discard(self)
+        if self.proc is not None and self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        if self.proc is not None:
+            try:                                   # anything of its group still alive
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        if self.link is not None:
+            self.link.close()
+            self.link = None
+        if self._up_log is not None:
+            self._up_log.close()
+            self._up_log = None
+        if self.lease is not None:
+            self.lease.release()
+
+    def __enter__(self) -> "SitlVehicle":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- logs -------------------------------------------------------------------------------------
+    def log_tail(self, lines: int = 15) -> str:
+        """The last lines of each process log of this run."""
+        out = []
+        for name in ("up.log", "plant.log", "autopilot.log"):
+            path = self.run_dir / name
+            try:
+                text = path.read_text(errors="replace").splitlines()[-lines:]
+            except OSError:
+                continue
+            out.append(f"--- {path} (last {len(text)} lines)")
+            out.extend(text)
+        return "\n".join(out)
+
+    def stop(self) -> None:
+        """Stop the simulator and keep its run directory, so its logs are complete."""
+        self.close()
+
+    def truth(self):
+        """The plant's truth log (a NumPy structured array; see ``truth.json``).
+
+        The plant writes it in blocks, so it is complete after :meth:`stop`; while the
+        vehicle runs it holds what has been written so far.
+        """
+        import numpy as np
+        return np.load(self.run_dir / "truth.npy")
+
+    # --- time and waiting ---------------------------------------------------------------------
+    @property
+    def sim_time_s(self) -> float:
+        return self.state.t_s
+
+    def pump(self, timeout: float = 0.02) -> None:
+        """Take in what the vehicle sent (within ``timeout`` wall seconds)."""
+        self.link.recv(timeout)
+        self._check_alive()
+
+    def wait_until(self, predicate, *, sim_s: float, what: str | None = None,
+                   wall_s: float | None = None) -> VehicleState:
+        """Wait until ``predicate(state)`` holds, for at most ``sim_s`` simulated seconds.
+
+        Raises :class:`WaitTimeout` naming what did not happen and the vehicle's state.
+        ``wall_s`` (default: generous, from ``sim_s``) only catches a stalled simulator.
+        """
+        start = self.state.t_s
+        limit = wall_s if wall_s is not None else 120.0 + 2.0 * sim_s
+        wall_deadline = time.monotonic() + limit
+        while True:
+            if predicate(self.state):
+                return self.state
+            if self.state.t_s - start >= sim_s:
+                raise WaitTimeout(f"{what or _describe_predicate(predicate)}: did not happen "
+                                  f"within {sim_s:g} s of simulated time ({self.state.describe()})")
+            if time.monotonic() > wall_deadline:
+                raise WaitTimeout(f"{what or _describe_predicate(predicate)}: the vehicle's "
+                                  f"clock stopped at {self.state.t_s:.2f} s (no progress in "
+                                  f"{limit:.0f} s of wall time; logs in {self.run_dir})")
+            self.pump(0.02)
+
+    def run_for(self, sim_s: float) -> VehicleState:
+        """Let ``sim_s`` simulated seconds pass."""
+        end = self.state.t_s + sim_s
+        return self.wait_until(lambda s: s.t_s >= end, sim_s=sim_s + 5.0,
+                               what=f"run for {sim_s:g} s")
+
+    # --- commands -------------------------------------------------------------------------------
+    def command(self, command: int, *params, component: int | None = None):
+        """COMMAND_LONG until its COMMAND_ACK; :class:`CommandRefused` unless ACCEPTED."""
+        target = self.target if component is None else Target(self.target.system, component,
+                                                              self.target.heartbeat)
+        since = len(self.target.statustexts)
+        cmd = run_command(self.link, target, command, params)
+        self._check_alive()
+        if not cmd.accepted:
+            why = self.target.last_refusal(since)
+            raise CommandRefused(cmd.describe() + (f" ({why})" if why else ""))
+        return cmd
+
+    def arm(self, *, retry_sim_s: float = 60.0) -> None:
+        """Arm, retrying while the pre-arm checks refuse (the estimator converging),
+        for up to ``retry_sim_s`` simulated seconds."""
+        end = self.state.t_s + retry_sim_s
+        while True:
+            try:
+                self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                break
+            except CommandRefused:
+                if self.state.t_s >= end:
+                    raise
+                self.run_for(1.0)
+        self.wait_until(lambda s: s.armed, sim_s=5.0, what="armed in the heartbeat")
+
+    def disarm(self, *, force: bool = False) -> None:
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
+
+    def takeoff(self, alt_m: float) -> None:
+        """MAV_CMD_NAV_TAKEOFF to ``alt_m`` above home (the vehicle must be armed)."""
+        self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                     float(alt_m))
+
+    def set_mode(self, name: str) -> None:
+        """A PX4 mode by QGroundControl's name: 'hold', 'position', 'mission', 'land', ..."""
+        if name not in px4.MODES:
+            raise ValueError(f"mode {name!r}: one of {', '.join(px4.MODES)}")
+        command, params = set_mode_command(self.target, name)
+        self.command(command, *params)
+
+    def land(self) -> None:
+        self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+
+    def return_to_launch(self) -> None:
+        self.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    def inject_failure(self, unit: int, failure_type: int, instance: int = 0) -> None:
+        """MAV_CMD_INJECT_FAILURE (FAILURE_UNIT_*, FAILURE_TYPE_*, instance; 0 = all)."""
+        self.command(mavlink.MAV_CMD_INJECT_FAILURE, unit, failure_type, instance)
+
+    # --- missions -------------------------------------------------------------------------------
+    def upload_mission(self, mission) -> None:
+        """Upload a ``.plan`` or ``QGC WPL 110`` file (mission, fence and rally points),
+        or a list of :class:`gcs_tools.mission_protocol.WireItem`."""
+        from .mission_protocol import Status, Upload, run_transfer
+        from .missionfile import read_plan_file
+        if isinstance(mission, (str, Path)):
+            lists = {k: v for k, v in read_plan_file(mission).lists().items() if v or k == 0}
+        else:
+            lists = {mavlink.MAV_MISSION_TYPE_MISSION: list(mission)}
+        for mission_type, items in lists.items():
+            transfer = run_transfer(self.link, Upload(self.target.system, self.target.component,
+                                                      mission_type, list(items)))
+            if transfer.status is not Status.SUCCESS:
+                raise CommandRefused(f"mission upload failed: {transfer.reason()}")
+
+    # --- parameters, wind -------------------------------------------------------------------------
+    def _param_exchange(self, msg, name: str, component: int, attempts: int, wait_s: float):
+        for _ in range(attempts):
+            self.link.send(msg, self.target.system)
+            deadline = time.monotonic() + wait_s
+            while time.monotonic() < deadline:
+                for m in self.link.recv(0.05):
+                    if (m.get_type() == "PARAM_VALUE" and m.get_srcSystem() == self.target.system
+                            and m.get_srcComponent() == component
+                            and m.param_id.rstrip("\x00") == name):
+                        return m
+            self._check_alive()
+        return None
+
+    def get_param(self, name: str, *, component: int | None = None) -> float:
+        comp = self.target.component if component is None else component
+        msg = self.link.mav.param_request_read_encode(self.target.system, comp, name.encode(), -1)
+        m = self._param_exchange(msg, name, comp, 10, 0.5)
+        if m is None:
+            raise CommandRefused(f"no PARAM_VALUE for {name} from component {comp}")
+        return m.param_value
+
+    def set_param(self, name: str, value: float, *, component: int | None = None) -> float:
+        """PARAM_SET, and the value in force from the echo; :class:`CommandRefused` if the
+        vehicle kept another value (read-only, out of range)."""
+        comp = self.target.component if component is None else component
+        msg = self.link.mav.param_set_encode(self.target.system, comp, name.encode(),
+                                             float(value), mavlink.MAV_PARAM_TYPE_REAL32)
+        m = self._param_exchange(msg, name, comp, 5, 1.0)
+        if m is None:
+            raise CommandRefused(f"no PARAM_VALUE echo for {name} from component {comp}")
+        if not math.isclose(m.param_value, value, rel_tol=1e-6, abs_tol=1e-6):
+            raise CommandRefused(f"{name} = {value!r} refused: the vehicle kept {m.param_value!r}")
+        return m.param_value
+
+    def set_sim(self, name: str, value: float) -> float:
+        """A plant SIM_* parameter (wind, gusts, noise, battery, motors), routed by the autopilot."""
+        return self.set_param(name, value, component=PLANT_COMPONENT)
+
+    def set_wind(self, north_m_s: float, east_m_s: float, down_m_s: float = 0.0) -> None:
+        """Steady wind: the air's velocity in NED (``(4, 0, 0)`` blows toward the north)."""
+        speed = math.hypot(north_m_s, east_m_s)
+        # SIM_WIND_DIR is where the wind comes from, as a weather report gives it
+        from_deg = math.degrees(math.atan2(-east_m_s, -north_m_s)) % 360.0 if speed else 0.0
+        self.set_sim("SIM_WIND_DIR", from_deg)
+        self.set_sim("SIM_WIND_VD", down_m_s)
+        self.set_sim("SIM_WIND_SPD", speed)
+
+    # --- where it is ----------------------------------------------------------------------------
+    def distance_from_home_m(self, *, vertical: bool = False) -> float:
+        """Horizontal (or 3-D with ``vertical=True``) distance of the estimate from home."""
+        if math.isnan(self.state.home_ned_m[0]):
+            self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+            self.wait_until(lambda s: not math.isnan(s.home_ned_m[0]), sim_s=5.0,
+                            what="HOME_POSITION after MAV_CMD_REQUEST_MESSAGE")
+        if math.isnan(self.state.position_ned_m[0]):
+            self.wait_until(lambda s: not math.isnan(s.position_ned_m[0]), sim_s=5.0,
+                            what="a LOCAL_POSITION_NED")
+        p, h = self.state.position_ned_m, self.state.home_ned_m
+        d = [p[k] - h[k] for k in range(3 if vertical else 2)]
+        return math.sqrt(sum(x * x for x in d))
+
+
+_LIVE: set = set()
+
+
+@atexit.register
+def _close_all() -> None:
+    for v in list(_LIVE):
+        v.close()

@@ -1,0 +1,180 @@
+"""The pytest plugin as a user meets it: a pytest run in a subprocess, with the plugin
+loaded by its entry point, against real ``quadsitl up`` processes.
+
+- a failing test keeps its run directory and shows it, with each log's last lines;
+- a test that kills its own process mid-flight leaves no process and no bound port;
+- pytest-xdist workers take instances of their own;
+- instance leases skip locked instances and instances whose ports are in use.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from gcs_tools.testing import InstanceLease, _describe_predicate, instance_ports
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _pytest(tmp_path: Path, source: str, *args: str, timeout: float = 600.0):
+    """Run ``source`` as a test file in a fresh pytest process (the plugin comes from the
+    installed package's entry point; the code from this checkout)."""
+    test = tmp_path / "test_inner.py"
+    test.write_text(textwrap.dedent(source))
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               QS_OUT=str(tmp_path / "out.json"))
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           "--rootdir", str(tmp_path), str(test),
+                           "--quadsitl-runs", str(tmp_path / "runs"), *args],
+                          cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    """Pids of live processes whose command line contains ``text``."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            state = (entry / "stat").read_text().split(")")[-1].split()[0]
+        except OSError:
+            continue
+        if text in cmdline and state != "Z":
+            out.append(int(entry.name))
+    return out
+
+
+def _bindable(port: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def test_a_failing_test_keeps_its_run_directory_and_reports_the_log_tails(tmp_path):
+    run = _pytest(tmp_path, """
+        def test_passes(quadsitl_vehicle):
+            v = quadsitl_vehicle(estimator="truth")
+            assert v.state.mode == "hold"
+
+        def test_fails_on_purpose(quadsitl_vehicle):
+            v = quadsitl_vehicle(estimator="truth", seed=4)
+            v.wait_until(lambda s: s.armed, sim_s=2.0)      # nobody arms it
+    """)
+    out = run.stdout + run.stderr
+    assert run.returncode == 1, out
+    assert "1 failed, 1 passed" in out, out
+    # the message names what did not happen, on simulated time
+    assert "lambda s: s.armed: did not happen within 2 s of simulated time" in out, out
+    kept = re.findall(r"quadsitl run directory kept: (\S+)", out)
+    assert len(kept) == 1 and "test_fails_on_purpose" in kept[0], out
+    kept_dir = Path(kept[0])
+    assert (kept_dir / "autopilot.log").is_file() and (kept_dir / "plant.log").is_file()
+    assert f"--- {kept_dir / 'autopilot.log'} (last" in out, out
+    assert f"--- {kept_dir / 'plant.log'} (last" in out, out
+    # the passing test's run directory is gone, the failing one's stays
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == [kept_dir.name]
+    assert _processes_mentioning(str(tmp_path / "runs")) == []
+
+
+def test_a_test_killed_mid_flight_leaves_no_process_and_no_port(tmp_path):
+    run = _pytest(tmp_path, """
+        import json, os, signal
+        from pathlib import Path
+
+        def test_dies_in_the_air(quadsitl_vehicle):
+            v = quadsitl_vehicle(estimator="truth")
+            Path(os.environ["QS_OUT"]).write_text(json.dumps(
+                {"ports": v.ports, "run_dir": str(v.run_dir)}))
+            v.arm()
+            v.takeoff(3.0)
+            v.wait_until(lambda s: s.relative_alt_m > 1.0,
+                         sim_s=30.0)
+            os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    assert run.returncode == -9, run.stdout + run.stderr
+    info = json.loads((tmp_path / "out.json").read_text())
+    # The simulator learns of its parent's death from the kernel (PR_SET_PDEATHSIG) and
+    # shuts down; 10 s is a liveness bound, not a speed claim (it takes well under 1 s).
+    deadline = time.monotonic() + 10.0
+    while _processes_mentioning(info["run_dir"]) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _processes_mentioning(info["run_dir"]) == []
+    busy = [p for p in info["ports"].values() if not _bindable(p)]
+    assert busy == [], f"ports still bound: {busy}"
+
+
+def test_xdist_workers_fly_at_once_on_instances_of_their_own(tmp_path):
+    pytest.importorskip("xdist")
+    run = _pytest(tmp_path, """
+        import json, os
+        from pathlib import Path
+
+        import pytest
+
+        @pytest.mark.parametrize("k", [0, 1])
+        def test_hover(quadsitl_vehicle, k):
+            v = quadsitl_vehicle(estimator="truth", seed=k)
+            Path(os.environ["QS_OUT"] + str(k)).write_text(json.dumps(v.instance))
+            v.arm()
+            v.takeoff(2.0)
+            v.wait_until(lambda s: s.relative_alt_m > 1.5,
+                         sim_s=30.0)
+    """, "-n", "2")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "2 passed" in run.stdout
+    instances = {json.loads(Path(f"{tmp_path / 'out.json'}{k}").read_text()) for k in (0, 1)}
+    assert len(instances) == 2
+
+
+def test_a_lease_skips_locked_instances_and_busy_ports(tmp_path):
+    first = InstanceLease(tmp_path)
+    try:
+        second = InstanceLease(tmp_path)
+        try:
+            assert second.instance != first.instance
+        finally:
+            second.release()
+        # the instance a new lease would take next, with one of its ports bound elsewhere
+        probe = InstanceLease(tmp_path)
+        nxt = probe.instance
+        probe.release()
+        blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        blocker.bind(("127.0.0.1", instance_ports(nxt)["API remote"]))
+        try:
+            third = InstanceLease(tmp_path)
+            assert third.instance not in (first.instance, nxt)
+            third.release()
+        finally:
+            blocker.close()
+    finally:
+        first.release()
+    # released: the first instance can be taken again
+    again = InstanceLease(tmp_path)
+    assert again.instance == first.instance
+    again.release()
+
+
+def test_a_wait_names_its_condition():
+    assert _describe_predicate(lambda s: s.landed and not s.armed) == \
+        "lambda s: s.landed and not s.armed"
+
+    def reached_home(s):
+        return False
+    assert _describe_predicate(reached_home).startswith("def reached_home")
