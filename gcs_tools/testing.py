@@ -398,6 +398,14 @@ class SitlVehicle:
                 raise SitlError("no HEARTBEAT from the autopilot on the harness link")
         self.target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
         self.state.note(hb, self.target.system, self.target.component)
+        # Telemetry runs on the wall clock, and in lockstep 10-20 simulated seconds pass
+        # per wall second: ask this link for the state at 50 Hz (10 Hz for the landed
+        # state, which is also sent at once when it changes), so a wait sees the vehicle
+        # every few tenths of a simulated second.
+        for msg_id, hz in ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0),
+                           (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50.0),
+                           (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 10.0)):
+            self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
         if self._wind is not None:
             self.set_wind(*self._wind)
 
@@ -488,6 +496,9 @@ class SitlVehicle:
         Raises :class:`WaitTimeout` naming what did not happen and the vehicle's state.
         ``wall_s`` (default: generous, from ``sim_s``) only catches a stalled simulator.
         """
+        # first take in everything that arrived while the caller was busy (the socket
+        # keeps it in order), so the predicate never judges a stale state
+        self.pump(0.0)
         start = self.state.t_s
         limit = wall_s if wall_s is not None else 120.0 + 2.0 * sim_s
         wall_deadline = time.monotonic() + limit
