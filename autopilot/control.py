@@ -34,7 +34,10 @@ from .linearize import C_OMEGA, C_P, C_V, controller_state_from_sim
 from .lqr import LAYOUTS, layout
 from .schedule import ModeGains, Schedule
 
-MODES = ("hover", "operator", "automatic")
+MODES = ("hover", "operator", "automatic", "hold")
+# modes whose integrators are the three components in h of a position error:
+# ∫(v − v_ref) in automatic mode, ∫(p − p_ref) in hold
+_H_INTEGRATORS = ("automatic", "hold")
 # index arrays of each mode's plant states in the controller state
 _PLANT_INDEX = {mode: np.array(lay.plant_states) for mode, lay in LAYOUTS.items()}
 
@@ -110,10 +113,18 @@ class LqrController:
         if sp.mode != self.mode:
             if sp.mode == "automatic":
                 self.integrators = np.clip(p_err, -self.integrator_limit, self.integrator_limit)
+            elif sp.mode == "hold":
+                # ∫(p − p_ref) starts empty: it is zero on a vehicle at rest on its point in
+                # still air, which is where Hold begins (after its brake). A bumpless start
+                # would load it with the difference of two designs' proportional terms,
+                # which then decays as a slow drift off the point (measured 4 cm/s 4 s
+                # after a brake from 2 m/s). The step this leaves at the switch is the one
+                # the hover design has always had there.
+                self.integrators = np.zeros(ni)
             else:
                 self.integrators = self._bumpless(gains, xp, ni)
             self.mode = sp.mode
-        elif sp.mode == "automatic" and self._heading is not None and psi != self._heading:
+        elif sp.mode in _H_INTEGRATORS and self._heading is not None and psi != self._heading:
             # the integrators are components in h: follow h as it turns
             c, s = math.cos(psi - self._heading), math.sin(psi - self._heading)
             ix, iy = self.integrators[0], self.integrators[1]
@@ -131,7 +142,7 @@ class LqrController:
         if ni and not sp.integrate:
             self.integrators = np.zeros(ni)
         elif ni and not self.saturated:
-            errs = [p_err[2] if k == C_P + 2 else v_err[k - C_V] for k in lay.integrated]
+            errs = [p_err[k - C_P] if k < C_V else v_err[k - C_V] for k in lay.integrated]
             lim = self.integrator_limit
             self.integrators = np.minimum(np.maximum(self.integrators + dt * np.array(errs),
                                                      -lim), lim)

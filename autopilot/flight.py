@@ -792,11 +792,13 @@ class FlightLogic:
         return traj
 
     def hover_setpoint(self, p_ned, heading: float, v_ned=None, climb: float = 0.0) -> Setpoint:
-        """Hover mode (paper §4.1) at ``p_ned`` with r level at ``heading``."""
+        """Hover mode (paper §4.1) at ``p_ned`` with r level at ``heading``; with
+        ``QS_POS_INT`` the hold mode, the hover design with ∫(p − p_ref) (not the paper's)."""
         p = np.asarray(p_ned, float).copy()
         v = np.zeros(3) if v_ned is None else np.asarray(v_ned, float)
         self.ref = Reference(p, v.copy(), heading, True)
-        return Setpoint("hover", yaw_frame(heading), np.zeros(3), 0.0, climb, p, v)
+        mode = "hold" if self.param("QS_POS_INT") >= 0.5 else "hover"
+        return Setpoint(mode, yaw_frame(heading), np.zeros(3), 0.0, climb, p, v)
 
     def auto_setpoint(self, rp: RefPoint) -> Setpoint:
         """Automatic mode about the working point (speed along h, climb) of the reference,

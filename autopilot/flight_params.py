@@ -73,6 +73,10 @@ FLIGHT_PARAMS = (
                 "full cyclic stick (≤ 45°, far from the E123 singularity at 90°)"),
     FlightParam("QS_OP_ZINT", 1, 0, 1, "-", "operator mode: integral action on z (1, docs/model.md "
                 "§8); 0 holds the integrator at zero, like the paper's first design"),
+    FlightParam("QS_POS_INT", 1, 0, 1, "-", "integral action on position where a point is "
+                "held (Hold, Position with the sticks centred, the end of a leg, a loiter, "
+                "the final descent): 1 holds the spot in a steady wind; 0 is the paper's "
+                "hover design (a steady wind leaves an offset), as `quadsitl scenario` flies"),
     FlightParam("MPC_MAN_Y_MAX", 90.0, 5.0, 360.0, "deg/s", "yaw rate at full yaw stick "
                 "(PX4 150)"),
     FlightParam("MAN_DEADZONE", 0.02, 0.0, 0.3, "-", "cyclic stick deadzone (fraction of "

@@ -14,6 +14,16 @@ Each mode feeds back a subset of the 16 controller states of
 | hover      | angles, rates, Ω, p^h, v^h  (paper §4.1)          | 16 |
 | operator   | angles, rates, Ω, z, v_z, ∫(z − z_ref)  (§4.2)    | 13 |
 | automatic  | angles, rates, Ω, v^h, ∫(v^h − v_ref)  (§4.3)     | 16 |
+| hold       | angles, rates, Ω, p^h, v^h, ∫(p^h − p_ref)         | 19 |
+
+``hold`` is not the paper's: its hover design has no position integral, so a
+steady wind leaves a steady offset (about 1 m in the 4.6 m/s gust of its Fig.
+15).  ``hold`` augments the hover design with ∫(p − p_ref) dt on all three
+axes, designed on the same model with the same Bryson table, so the modes
+that hold a point (Hold, Position with the sticks centred, the end of a leg,
+a loiter, the final descent) hold it in a steady wind as PX4 and ArduPilot
+do.  It is the default for users and switched by ``QS_POS_INT``; the paper's
+scenarios fly ``hover``.
 
 In operator mode the sticks set the attitude of r, so horizontal position
 and velocity are not fed back (they would fight the pilot).  In automatic
@@ -42,7 +52,7 @@ import numpy as np
 
 from .linearize import C_ANG, C_OMEGA, C_P, C_V, C_W, N_CTRL, STATE_NAMES
 
-MODES = ("hover", "operator", "automatic")
+MODES = ("hover", "operator", "automatic", "hold")
 
 
 class DesignError(RuntimeError):
@@ -61,6 +71,10 @@ class DesignWeights:
     position_max_m: float = 0.5
     velocity_max_m_s: float = 0.5
     integrator_max: float = 0.5              # m·s (∫z) or m (∫v)
+    # ∫p of the hold mode (not the paper's).  0.5 m·s, the same entry as the other
+    # integrators, puts its slowest pole at 1.01 rad/s with the design's smallest
+    # damping unchanged (0.751); 2 m·s would leave a 0.26 rad/s pole (4 s to settle)
+    position_integral_max_m_s: float = 0.5
     voltage_max_V: float = 2.0
 
     def __post_init__(self):
@@ -100,6 +114,7 @@ LAYOUTS = {
     "operator": ModeLayout("operator", _CORE + (C_P + 2, C_V + 2), (C_P + 2,)),
     "automatic": ModeLayout("automatic", _CORE + (C_V, C_V + 1, C_V + 2),
                             (C_V, C_V + 1, C_V + 2)),
+    "hold": ModeLayout("hold", tuple(range(N_CTRL)), (C_P, C_P + 1, C_P + 2)),
 }
 
 
@@ -139,7 +154,8 @@ def bryson(weights: DesignWeights, mode: str) -> tuple[np.ndarray, np.ndarray]:
     """(Q, R) of a mode from the Bryson table."""
     lay = layout(mode)
     x_max = [_state_max(weights, k) for k in lay.plant_states]
-    x_max += [weights.integrator_max] * len(lay.integrated)
+    i_max = weights.position_integral_max_m_s if mode == "hold" else weights.integrator_max
+    x_max += [i_max] * len(lay.integrated)
     Q = np.diag(1.0 / np.square(x_max))
     R = np.eye(4) / weights.voltage_max_V ** 2
     return Q, R

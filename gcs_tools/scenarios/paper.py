@@ -22,6 +22,13 @@ from .report import Result, e123_relative, panels, path3d
 from .session import ScenarioError, Session
 
 HOVER_10M = {"position_ned_m": [0.0, 0.0, -10.0], "airborne": True}
+EXTENSION = "extension, not the paper's: position integral (QS_POS_INT = 1)"
+
+
+def _session(run_dir, *, pos_int: bool = False, **kw) -> Session:
+    """A scenario's vehicle, flying the paper's design unless ``pos_int`` asks for the
+    position integral of the hold mode (``QS_POS_INT``, on by default for users)."""
+    return Session(run_dir, params={"QS_POS_INT": int(pos_int)}, **kw)
 EARTH_RADIUS_M = 6371000.0
 MANUAL_PERIOD_S = 0.02          # MANUAL_CONTROL every 20 ms of wall time
 
@@ -107,7 +114,7 @@ def _speed(log) -> np.ndarray:
 def hover_misalignment(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
     r = Result("hover-misalignment", "§4.1, Figs. 6-7")
     init = dict(HOVER_10M, attitude_e123_deg=[20.0, 20.0, 20.0])
-    with Session(out / "run", estimator=estimator, variant=variant, initial_state=init) as s:
+    with _session(out / "run", estimator=estimator, variant=variant, initial_state=init) as s:
         s.wait_until(8.0)
     log = s.truth()
     t = log["t_s"]
@@ -145,7 +152,7 @@ def _operator_run(run_dir: Path, estimator: str, variant: str | None,
                   z_integral: bool = True) -> dict:
     """Cyclic stick forward (r pitched −5°) for 6 s, then released; Position mode brakes."""
     args = [] if variant is None else [f"--design-variant={variant}"]
-    with Session(run_dir, estimator=estimator, variant=variant, initial_state=HOVER_10M,
+    with _session(run_dir, estimator=estimator, variant=variant, initial_state=HOVER_10M,
                  autopilot_args=tuple(args)) as s:
         s.set_param("MPC_MAN_TILT_MAX", 5.0)        # full stick = the paper's 5° of r
         s.set_param("COM_RC_LOSS_T", 5.0)
@@ -240,8 +247,10 @@ def _profile_items(home) -> list:
             _speed_item(2.0), _ned_to_item(home, 30.0, 0.0, 20.0, p2=0.5)]
 
 
-def _profile_run(run_dir: Path, estimator: str, variant, gust: dict | None = None) -> dict:
-    with Session(run_dir, estimator=estimator, variant=variant, initial_state=HOVER_10M) as s:
+def _profile_run(run_dir: Path, estimator: str, variant, gust: dict | None = None,
+                 pos_int: bool = False) -> dict:
+    with _session(run_dir, estimator=estimator, variant=variant, initial_state=HOVER_10M,
+                  pos_int=pos_int) as s:
         s.wait_until(1.0)
         home = _home(s)
         held = False
@@ -326,7 +335,7 @@ def spiral(out: Path, estimator: str = "truth", variant: str | None = None) -> R
     """Six straight legs per turn, r yawed 60° at each corner, one working point (1 m/s)."""
     r = Result("spiral", "Fig. 12")
     radius, turns, climb_per_leg, speed = 4.0, 2, 0.5, 1.0
-    with Session(out / "run", estimator=estimator, variant=variant,
+    with _session(out / "run", estimator=estimator, variant=variant,
                  initial_state=HOVER_10M) as s:
         s.wait_until(1.0)
         home = _home(s)
@@ -456,10 +465,10 @@ def _gust_from_components(north: float, east: float, rise_s: float) -> dict:
             "SIM_GUST_HOLD": 1e4, "SIM_GUST_REL": 0.0}
 
 
-def gust_hover(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
-    r = Result("gust-hover", "§4.5, Fig. 15")
-    with Session(out / "run", estimator=estimator, variant=variant,
-                 initial_state=HOVER_10M) as s:
+def _gust_hover_run(run_dir: Path, estimator: str, variant, pos_int: bool):
+    """The held Fig. 15 gust in hover: the truth log from 2 s before the gust to 15 s after."""
+    with _session(run_dir, estimator=estimator, variant=variant, initial_state=HOVER_10M,
+                  pos_int=pos_int) as s:
         # held while the gust is set up, so it starts on an exact frame however fast the
         # lockstep pair runs: on the second after the hold, which the figure calls 2 s
         t_gust = math.ceil(s.hold()) + 1.0
@@ -470,15 +479,27 @@ def gust_hover(out: Path, estimator: str = "truth", variant: str | None = None) 
         s.release()
     full = s.truth()
     keep = (full["t_s"] >= t_gust - 2.0) & (full["t_s"] <= t_gust + 15.0 + 1e-9)
-    log = full[keep]
+    return full[keep], t_gust
+
+
+def gust_hover(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
+    r = Result("gust-hover", "§4.5, Fig. 15")
+    log, t_gust = _gust_hover_run(out / "run", estimator, variant, pos_int=False)
+    ext, _ = _gust_hover_run(out / "run-posint", estimator, variant, pos_int=True)
     t = log["t_s"] - (t_gust - 2.0)
     horiz = np.hypot(log["p_n_m"], log["p_e_m"])
     dz = log["p_d_m"] + 10.0
     wind = np.hypot(log["wind_n_m_s"], log["wind_e_m_s"])
+    ext_h = np.hypot(ext["p_n_m"], ext["p_e_m"])
+    ext_dz = ext["p_d_m"] + 10.0
     r.metrics.update(max_horizontal_m=float(np.max(horiz)), final_horizontal_m=float(horiz[-1]),
                      max_abs_dz_m=float(np.max(np.abs(dz))), gust_peak_m_s=float(np.max(wind)),
                      gust_north_m_s=float(log["wind_n_m_s"][-1]),
-                     gust_east_m_s=float(log["wind_e_m_s"][-1]), gust_start_s=t_gust)
+                     gust_east_m_s=float(log["wind_e_m_s"][-1]), gust_start_s=t_gust,
+                     posint_max_horizontal_m=float(np.max(ext_h)),
+                     posint_final_horizontal_m=float(ext_h[-1]),
+                     posint_final_abs_dz_m=float(abs(ext_dz[-1])),
+                     posint_max_abs_dz_m=float(np.max(np.abs(ext_dz))))
     m = r.metrics
     r.claim("gust 3.5 m/s in X and 3 m/s in Y, 5 s rise", "as applied",
             f"{m['gust_north_m_s']:.2f} / {m['gust_east_m_s']:.2f} m/s", abs(
@@ -488,9 +509,22 @@ def gust_hover(out: Path, estimator: str = "truth", variant: str | None = None) 
             "hover mode has no integral: a steady offset remains under a held gust")
     r.claim("Z moves although the gust is horizontal", "Z moves (Fig. 15)",
             f"Z moves by up to {m['max_abs_dz_m'] * 100:.1f} cm", m["max_abs_dz_m"] > 0.005)
+    # the gust has settled 5 s after its start; the run ends 10 s after that
+    r.claim(f"spot held 10 s after the gust settled ({EXTENSION})", "not in the paper",
+            f"{m['posint_final_horizontal_m'] * 100:.1f} cm horizontally, "
+            f"{m['posint_final_abs_dz_m'] * 100:.1f} cm in height (goal: within 5 cm)",
+            m["posint_final_horizontal_m"] < 0.05 and m["posint_final_abs_dz_m"] < 0.05)
+    r.claim(f"peak excursion below the paper design's ({EXTENSION})", "not in the paper",
+            f"{m['posint_max_horizontal_m']:.3f} m against {m['max_horizontal_m']:.3f} m",
+            m["posint_max_horizontal_m"] < m["max_horizontal_m"])
+    te = ext["t_s"] - (t_gust - 2.0)
     r.figures.append(panels(out / "fig15_gust_hover.png", "Fig. 15 — hover in a gust", t,
-                            [("X (m)", [("x", log["p_n_m"])]), ("Y (m)", [("y", log["p_e_m"])]),
-                             ("Z (m)", [("z", log["p_d_m"])]),
+                            [("X (m)", [("x (paper)", log["p_n_m"]),
+                                        ("x (∫p, not the paper's)", ext["p_n_m"], "--", te)]),
+                             ("Y (m)", [("y (paper)", log["p_e_m"]),
+                                        ("y (∫p)", ext["p_e_m"], "--", te)]),
+                             ("Z (m)", [("z (paper)", log["p_d_m"]),
+                                        ("z (∫p)", ext["p_d_m"], "--", te)]),
                              ("wind (m/s)", [("north", log["wind_n_m_s"]),
                                              ("east", log["wind_e_m_s"])])]))
     return r

@@ -9,6 +9,7 @@ clock.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -61,7 +62,7 @@ class Session:
     def __init__(self, run_dir: Path, *, estimator: str = "truth", variant: str | None = None,
                  initial_state: dict | None = None, speed: float | None = None,
                  seed: int = 0, hold_heading_deg: float | None = 0.0,
-                 autopilot_args: tuple = ()):
+                 autopilot_args: tuple = (), params: dict | None = None):
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.instance = free_instance()
@@ -78,9 +79,15 @@ class Session:
             argv += ["--initial-state", str(path)]
             if hold_heading_deg is not None:
                 argv += ["--autopilot-arg=--hold-heading", f"--autopilot-arg={hold_heading_deg}"]
-        # parameters this run sets must not persist into the next one (issue 5 persists
-        # them per instance): a state directory of the run's own
-        for a in (f"--state-dir={self.run_dir / 'state'}", *autopilot_args):
+        # parameters this run sets must not persist into the next one (they persist per
+        # instance): a state directory of the run's own, holding the run's own
+        # starting values, so they act from the first frame
+        state = self.run_dir / "state"
+        if params:
+            path = state / f"instance{self.instance}" / "params.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(params, indent=1, sort_keys=True) + "\n")
+        for a in (f"--state-dir={state}", *autopilot_args):
             argv.append(f"--autopilot-arg={a}")
         # the speed factor also paces lockstep (the plant's --speed); pass it through `up`
         self.argv = argv

@@ -149,7 +149,7 @@ def test_operator_mode_paper_4_2_stop():
     # and stays on the spot
     assert np.ptp(x[t > stopped + 1.0, 0]) < 0.05
     assert set(a["sp_mode"][(t > 1.5) & (t < release)]) == {"operator"}
-    assert a["sp_mode"][-1] == "hover"
+    assert a["sp_mode"][-1] == "hold"          # QS_POS_INT = 1 (default): hover with ∫p
 
 
 def test_altitude_flavour_does_not_brake():

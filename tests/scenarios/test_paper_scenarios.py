@@ -102,6 +102,15 @@ def test_gust_hover_spot_held(gust_hover):
     assert_holds(gust_hover, "spot held")
 
 
+def test_gust_hover_with_the_position_integral_holds_the_spot(gust_hover):
+    """Not the paper's: the hold mode's ∫p (QS_POS_INT = 1) removes the offset."""
+    assert_holds(gust_hover,
+                 "spot held 10 s after the gust settled (extension, not the paper's: "
+                 "position integral (QS_POS_INT = 1))",
+                 "peak excursion below the paper design's (extension, not the paper's: "
+                 "position integral (QS_POS_INT = 1))")
+
+
 def test_gust_trajectory(tmp_path_factory):
     r = _run(tmp_path_factory, "gust-trajectory")
     assert_holds(r, "2 m/s segment with 1 m/s climb against the gust",
