@@ -470,7 +470,10 @@ def _gust_hover_run(run_dir: Path, estimator: str, variant, pos_int: bool):
     with _session(run_dir, estimator=estimator, variant=variant, initial_state=HOVER_10M,
                   pos_int=pos_int) as s:
         # held while the gust is set up, so it starts on an exact frame however fast the
-        # lockstep pair runs: on the second after the hold, which the figure calls 2 s
+        # lockstep pair runs: on the second after the hold, which the figure calls 2 s.
+        # Not on the very first frame: a plant held at t = 0 (a session that connected
+        # before the second frame) stopped answering its SIM_TIME reads.
+        s.wait_until(0.1)
         t_gust = math.ceil(s.hold()) + 1.0
         for name, value in _gust_from_components(3.5, 3.0, 5.0).items():
             s.set_sim(name, value)
@@ -534,14 +537,26 @@ def gust_trajectory(out: Path, estimator: str = "truth", variant: str | None = N
     r = Result("gust-trajectory", "§4.5, Fig. 16")
     gust = _gust_from_components(-4.0, 0.0, 5.0)      # against the northward motion, 2 × 2 m/s
     run = _profile_run(out / "run", estimator, variant, gust=gust)
+    ext = _profile_run(out / "run-posint", estimator, variant, gust=gust, pos_int=True)
     log, ctl = run["truth"], run["control"]
     _profile_claims(r, log, ctl, tag=" against the gust")
     r.metrics["gust_north_m_s"] = float(np.min(log["wind_n_m_s"]))
+    e = ext["truth"]
+    ext_err = float(math.hypot(e["p_n_m"][-1] - 30.0, e["p_e_m"][-1]))
+    r.metrics["posint_final_error_m"] = ext_err
+    # the mission ends in Hold at 30 m; the run ends when the mission's last item is done
+    r.claim(f"the stop at 30 m is reached against the held gust ({EXTENSION})",
+            "not in the paper", f"{ext_err * 100:.1f} cm from the stop at the end "
+            f"(paper design: {r.metrics['final_error against the gust_m']:.2f} m)",
+            ext_err < 0.1)
     r.figures.append(panels(out / "fig16_gust_trajectory.png",
                             "Fig. 16 — automatic profile against a gust", log["t_s"],
-                            [("v_x (m/s)", [("v_x", log["v_n_m_s"]),
-                                            ("reference", ctl["v_ref_n_m_s"], "--", ctl["t_s"])]),
-                             ("X (m)", [("x", log["p_n_m"])]),
+                            [("v_x (m/s)", [("v_x (paper)", log["v_n_m_s"]),
+                                            ("v_x (∫p, not the paper's)", e["v_n_m_s"], "--",
+                                             e["t_s"]),
+                                            ("reference", ctl["v_ref_n_m_s"], ":", ctl["t_s"])]),
+                             ("X (m)", [("x (paper)", log["p_n_m"]),
+                                        ("x (∫p)", e["p_n_m"], "--", e["t_s"])]),
                              ("wind north (m/s)", [("wind", log["wind_n_m_s"])])]))
     return r
 
