@@ -398,6 +398,14 @@ class SitlVehicle:
                 raise SitlError("no HEARTBEAT from the autopilot on the harness link")
         self.target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
         self.state.note(hb, self.target.system, self.target.component)
+        # The first start after an install compiles the model's kernels in the plant's
+        # first frame (tens of seconds, while the autopilot already answers): wait for
+        # the clock to run, so the commands below do not time out meanwhile.
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while self.state.t_s < 0.1:
+            self.pump(0.1)
+            if time.monotonic() > deadline:
+                raise SitlError(f"the simulation did not start within {READY_TIMEOUT_S:.0f} s")
         # Telemetry runs on the wall clock, and in lockstep 10-20 simulated seconds pass
         # per wall second: ask this link for the state at 50 Hz (10 Hz for the landed
         # state, which is also sent at once when it changes), so a wait sees the vehicle

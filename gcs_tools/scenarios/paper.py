@@ -471,8 +471,9 @@ def _gust_hover_run(run_dir: Path, estimator: str, variant, pos_int: bool):
                   pos_int=pos_int) as s:
         # held while the gust is set up, so it starts on an exact frame however fast the
         # lockstep pair runs: on the second after the hold, which the figure calls 2 s.
-        # Not on the very first frame: a plant held at t = 0 (a session that connected
-        # before the second frame) stopped answering its SIM_TIME reads.
+        # Not before the simulation runs: a plant's first start after an install compiles
+        # its kernels in its first frame (tens of seconds), and the hold's parameter
+        # reads, which wait seconds, timed out meanwhile.
         s.wait_until(0.1)
         t_gust = math.ceil(s.hold()) + 1.0
         for name, value in _gust_from_components(3.5, 3.0, 5.0).items():
