@@ -29,7 +29,8 @@ from collections import deque
 
 import numpy as np
 
-from .failsafe import Action, FailsafeInputs, FailsafeMonitor
+from .datalink import DatalinkWatch
+from .failsafe import Action, FailsafeInputs, FailsafeMonitor, nav_action
 from .flight import (HoldStep, LandStep, OffboardStep, OffboardTarget, OperatorStep, Phase,
                      Sticks, FollowStep)
 from .flight_params import ParamView
@@ -67,9 +68,7 @@ class Commander:
         self.runner = MissionRunner(self.missions, lambda: self.home, self.announce, self.param)
         self.failsafes = FailsafeMonitor(self.param)
         self.failsafe_action = Action.NONE     # the active failsafe's (until the pilot acts)
-        self.gcs_seen = False
-        self.gcs_last_s: float | None = None
-        self.gcs_lost = False
+        self.datalink = DatalinkWatch()      # the GCS heartbeat link (PX4's dataLinkCheck)
         self.fence_enabled = True
         self._fence: Geofence | None = None
         self._fence_key = None
@@ -133,6 +132,14 @@ class Commander:
 
     # the modes this Commander can enter (the MAVLink face's AVAILABLE_MODES)
     supported_modes = tuple(FlightMode)
+
+    @property
+    def gcs_seen(self) -> bool:
+        return self.datalink.seen
+
+    @property
+    def gcs_lost(self) -> bool:
+        return self.datalink.lost
 
     @property
     def failsafe(self) -> bool:
@@ -256,6 +263,7 @@ class Commander:
         self.flight.arm(self.state)
         self.failsafe_action = Action.NONE
         self.announce(SEV_INFO, "Armed")
+        self._datalink_on_arm()
         # arming in a mode that flies from the ground starts it (PX4: mission on arm)
         if self.mode is FlightMode.MISSION:
             self._start_mission_program()
@@ -272,6 +280,7 @@ class Commander:
             return self.refuse("Disarm denied: vehicle in the air (use force)")
         self.flight.disarm()
         self.ap.controller.reset()
+        self.failsafe_action = Action.NONE      # on the ground: no failsafe left acting
         self.announce(SEV_INFO, "Disarmed")
         return ACCEPTED
 
@@ -457,16 +466,39 @@ class Commander:
         self.set_mode_name(FlightMode.HOLD)
         return ACCEPTED
 
-    def gcs_link(self, seen: bool, lost: bool = False) -> None:
+    def gcs_link(self, seen: bool, lost: bool = False, keepalive: bool = False) -> None:
         """The MAVLink face reports the ground-station link: ``seen=True`` on every GCS
-        heartbeat (the commander times COM_DL_LOSS_T on the plant's clock), ``lost=True``
-        when the face has itself judged the link lost."""
-        if seen:
-            self.gcs_seen = True
-            self.gcs_last_s = self.now()
-            self.gcs_lost = False
-        if lost:
-            self.gcs_lost = True
+        heartbeat (the commander times COM_DL_LOSS_T on the plant's clock; only a
+        heartbeat regains a lost link), ``keepalive=True`` with it while the face still
+        hears the link on the wall clock, ``lost=True`` when the face has itself judged
+        the link lost."""
+        dl = self.datalink
+        if seen and keepalive:
+            dl.keepalive(self.now())
+        elif seen and dl.heartbeat(self.now()):
+            self.announce(SEV_INFO, "Ground station link regained")
+        if lost and dl.report_lost():
+            self._datalink_lost_announce()
+
+    def _datalink_lost_announce(self) -> None:
+        # the failsafe (in the air) announces its action; on the ground only the state
+        if not (self.armed and self.in_air):
+            self.announce(SEV_WARNING, "Ground station link lost (on the ground: no action)")
+
+    def _datalink_on_arm(self) -> None:
+        """Arming is allowed without a ground station, and says so.  A link that was lost
+        on the ground is forgotten: this flight's datalink failsafe watches only a ground
+        station heard from now on (a GCS that came and went before is not a loss)."""
+        dl = self.datalink
+        if dl.seen and not dl.lost:
+            return
+        if dl.lost:
+            dl.forget()
+        act = nav_action(self.param("NAV_DLL_ACT"))
+        self.announce(SEV_WARNING if act is not Action.NONE else SEV_INFO,
+                      "Armed without a ground station link: the datalink failsafe "
+                      f"(NAV_DLL_ACT {act.name.lower()}) watches a ground station from its "
+                      "first heartbeat")
 
     def fence_enable(self, enabled: bool) -> Outcome:
         """MAV_CMD_DO_FENCE_ENABLE."""
@@ -564,6 +596,8 @@ class Commander:
                 self.announce(SEV_INFO, "Landed")
             elif name == "auto_disarmed":
                 self.ap.controller.reset()
+                if self.failsafe_action is not Action.TERMINATE:
+                    self.failsafe_action = Action.NONE   # landed: HEARTBEAT not CRITICAL
                 self.announce(SEV_INFO, "Disarmed (landed)")
                 if self.mode is not FlightMode.MISSION:
                     self.set_mode_name(FlightMode.HOLD)
@@ -582,6 +616,8 @@ class Commander:
         if st is None:
             return
         t = st.t_s
+        if self.datalink.update(t, self.param("COM_DL_LOSS_T")):
+            self._datalink_lost_announce()
         self.fence_breach = self._fence_check(st.p_ned) if self.fence_enabled else None
         sticks, of = fl.sticks, fl.offboard
         ap = self.ap
@@ -589,7 +625,8 @@ class Commander:
             t_s=t, armed=self.armed, in_air=self.in_air,
             operator_mode=self.mode in OPERATOR_MODES,
             offboard_mode=self.mode is FlightMode.OFFBOARD,
-            gcs_seen=self.gcs_seen, gcs_last_s=self.gcs_last_s, gcs_lost=self.gcs_lost,
+            # the datalink's state machine judges the time-out (autopilot.datalink)
+            gcs_seen=self.datalink.seen, gcs_last_s=None, gcs_lost=self.datalink.lost,
             manual_last_s=None if sticks is None else sticks.t_s,
             offboard_last_s=None if of is None else of.t_s,
             battery_fraction=getattr(ap, "battery_fraction", None),
@@ -600,9 +637,10 @@ class Commander:
         for fired in self.failsafes.update(inputs):
             self._apply_failsafe(fired)
         for name in self.failsafes.cleared:
-            if name in ("gcs", "gps", "geofence", "manual"):
-                self.announce(SEV_INFO, {"gcs": "Ground station link regained",
-                                         "gps": "GPS fix regained",
+            # "regained" for the GCS link only on a heartbeat (gcs_link), never because
+            # the failsafe's condition cleared on landing
+            if name in ("gps", "geofence", "manual"):
+                self.announce(SEV_INFO, {"gps": "GPS fix regained",
                                          "geofence": "Back inside the geofence",
                                          "manual": "Manual control regained"}[name])
 

@@ -92,6 +92,8 @@ def build_autopilot(args: argparse.Namespace):
 
 
 def _cmd_autopilot(args: argparse.Namespace) -> int:
+    from gcs_tools.lifeline import die_with_parent
+    die_with_parent()                    # started by quadsitl up: end with it (SIGTERM)
     from .gcs import attach
     from gcs_tools.cli import UserError
     ap = build_autopilot(args)

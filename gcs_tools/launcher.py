@@ -4,7 +4,9 @@ Both children log into one run directory.  The launcher waits until the
 autopilot reports it is flying the plant (it touches ``ready-<name>`` in
 the run directory), prints how to connect, and then supervises: Ctrl-C or
 SIGTERM stops both children cleanly; if either child dies the other is
-stopped and the user is told which one died and why.
+stopped and the user is told which one died and why.  SIGHUP (the terminal
+closed) stops them like Ctrl-C; a launcher killed outright (SIGKILL) takes
+its children with it (:mod:`gcs_tools.lifeline`: they get SIGTERM).
 
 ``--instances N`` starts N such vehicles, instance ``I+k`` (``I`` from
 ``--instance``, default 0) with system id ``1+I+k`` and PX4 SITL's port
@@ -188,7 +190,8 @@ def _cmd_up(args: argparse.Namespace) -> int:
                         "--instance N picks other ports)")
     run_root = Path(args.run_dir) if args.run_dir else \
         Path("runs") / time.strftime("up-%Y%m%d-%H%M%S")
-    env = dict(os.environ)
+    from .lifeline import child_env
+    env = child_env(os.environ)          # the children die with this process
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     repo_root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = repo_root + os.pathsep + env.get("PYTHONPATH", "")
@@ -200,6 +203,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGHUP, on_signal)      # the terminal closed: as Ctrl-C
     run_dirs = {}
     try:
         for i in instances:

@@ -71,6 +71,8 @@ def lockstep_spin_s(spin_us: float | None, default_us: float) -> float:
 
 
 def _cmd_plant(args: argparse.Namespace) -> int:
+    from gcs_tools.lifeline import die_with_parent
+    die_with_parent()                    # started by quadsitl up: end with it (SIGTERM)
     from .initial_state import load_initial_state
     from .model import load_vehicle
     from .plant import DEFAULT_HOME, Plant, Rates

@@ -11,11 +11,13 @@
   (SET_POSITION_TARGET_*, SET_ATTITUDE_TARGET) are watched the same way with
   ``COM_RC_LOSS_T`` and ``COM_OF_LOSS_T``.  The monitor only *detects*; the
   flight logic acts (NAV_DLL_ACT, NAV_RCL_ACT, ...).  It tells the Commander
-  through ``commander.gcs_link(seen, lost)``: ``seen=True`` on every
-  ground-station heartbeat and, while the link is alive on the wall clock,
+  through ``commander.gcs_link(seen, lost, keepalive)``: ``seen=True`` on
+  every ground-station heartbeat (the only thing that regains a lost link)
+  and, with ``keepalive=True``, while the link is alive on the wall clock,
   on every slow tick of the face (the Commander times COM_DL_LOSS_T on the
   plant's clock, which may run 20 times faster than the 1 Hz heartbeats it
   would otherwise see); ``lost=True`` when the wall-clock time-out expires.
+  The link's states are :mod:`autopilot.datalink`'s.
   A Commander without ``gcs_link`` gets ``on_datalink_lost()`` /
   ``on_datalink_regained()`` if it has them, and the face announces the event.
   These time-outs are on the wall clock because the senders' rates are (see
@@ -68,11 +70,15 @@ class LinkMonitor:
         self._heard("datalink", now)
         self._tell_commander(seen=True)
 
-    def _tell_commander(self, seen: bool = False, lost: bool = False) -> None:
+    def _tell_commander(self, seen: bool = False, lost: bool = False,
+                        keepalive: bool = False) -> None:
         fn = getattr(self.commander, "gcs_link", None)
         if callable(fn):
             try:
-                fn(seen, lost)
+                if keepalive:
+                    fn(seen, lost, keepalive=True)
+                else:
+                    fn(seen, lost)
             except Exception:                    # noqa: BLE001
                 log.exception("commander.gcs_link failed")
 
@@ -117,7 +123,7 @@ class LinkMonitor:
                 self._lost[kind] = True
                 self._event(kind, "lost")
         if self.gcs_connected():
-            self._tell_commander(seen=True)
+            self._tell_commander(seen=True, keepalive=True)
         for key in [k for k, t in self.gcs_seen.items() if now - t > SYSTEM_SEEN_TIMEOUT_S]:
             del self.gcs_seen[key]
 

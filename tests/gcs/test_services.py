@@ -417,7 +417,7 @@ class FakeCommander:
     def __init__(self):
         self.calls = []
 
-    def gcs_link(self, seen, lost=False):
+    def gcs_link(self, seen, lost=False, keepalive=False):
         self.calls.append((seen, lost))
 
 

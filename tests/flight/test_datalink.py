@@ -1,0 +1,105 @@
+"""The ground-station datalink's state machine (autopilot.datalink) and what the Commander
+does with it, in the in-process closed loop (no sockets: the Commander is told of
+heartbeats as the MAVLink face would).  The same sequences over real UDP with real
+processes are in tests/gcs_tools/test_link_loss_sitl.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autopilot.datalink import DatalinkWatch, LinkState
+from autopilot.failsafe import Action
+from autopilot.vehicle_api import FlightMode
+from flight_sim import Sim, airborne
+
+
+def texts(sim):
+    return [t for _, t in sim.cmd.announcements]
+
+
+def test_state_machine_lost_only_after_seen_and_regained_only_by_heartbeat():
+    w = DatalinkWatch()
+    assert not w.update(100.0, 5.0) and w.state is LinkState.NONE      # never heard: no loss
+    w.keepalive(1.0)
+    assert w.state is LinkState.NONE                                  # keep-alive is no heartbeat
+    assert not w.heartbeat(1.0) and w.state is LinkState.CONNECTED
+    w.keepalive(3.0)
+    assert not w.update(8.0, 5.0)                                     # 5.0 s: not beyond
+    assert w.update(8.01, 5.0) and w.lost
+    assert not w.update(9.0, 5.0)                                     # reported once
+    w.keepalive(9.0)
+    assert w.lost                                                     # keep-alive never regains
+    assert w.heartbeat(10.0) and w.state is LinkState.CONNECTED
+    assert w.report_lost() and not w.report_lost()
+    w.forget()
+    assert w.state is LinkState.NONE and not w.update(1e6, 5.0)
+
+
+def test_gcs_that_left_on_the_ground_does_not_fail_the_next_flight():
+    """Issue 19 item 1: a GCS connects and leaves while the vehicle sits on the ground;
+    after more than COM_DL_LOSS_T a client that never sends a heartbeat takes off."""
+    sim = Sim()
+    sim.cmd.set_param_override("COM_DL_LOSS_T", 1.0)
+    st = {}
+
+    def script(s):
+        if s.t < 0.5:
+            s.cmd.gcs_link(seen=True)                  # the GCS's heartbeats, then it leaves
+        if s.t >= 2.5 and "to" not in st:             # 2 s after its last one (> 1 s)
+            st["lost_before"] = s.cmd.datalink.lost
+            st["status_before"] = s.cmd.failsafe
+            st["to"] = s.cmd.takeoff(3.0)
+
+    sim.run(8.0, script)
+    a = sim.arrays()
+    assert st["lost_before"] and not st["status_before"]   # lost, but nothing acts on ground
+    assert st["to"].ok
+    assert "return" not in set(a["mode"]) and sim.cmd.failsafe_action is Action.NONE
+    assert sim.cmd.mode is FlightMode.HOLD                  # takeoff completed, holding
+    # 3 m above the resting centre of mass (0.1 m): 0.05 m covers the hold's settling
+    assert abs(a["x"][-1, 2] - (-3.1)) < 0.05
+    said = texts(sim)
+    assert any("Armed without a ground station link" in s for s in said)
+    assert not any("regained" in s for s in said)
+    assert sim.cmd.datalink.state is LinkState.NONE
+
+
+def test_loss_in_the_air_fails_safe_and_only_a_heartbeat_regains():
+    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim.cmd.set_param_override("COM_DL_LOSS_T", 1.0)
+    st = {}
+
+    def script(s):
+        if s.t < 1.0:
+            s.cmd.gcs_link(seen=True)
+            st["last_hb"] = s.t
+        if "lost_at" not in st and s.cmd.mode is FlightMode.RETURN:
+            st["lost_at"] = s.t
+        if s.t >= 4.0 and "hb" not in st:
+            st["regained_before_hb"] = any("regained" in t for t in texts(s))
+            st["hb"] = s.cmd.gcs_link(seen=True)
+
+    sim.run(4.5, script)
+    # lost strictly after 1 s of silence, at the first frame after that (frames at 250 Hz)
+    assert st["last_hb"] + 1.0 < st["lost_at"] <= st["last_hb"] + 1.0 + 0.004 + 1e-9
+    assert any("ground station link lost: return" in t for t in texts(sim))
+    assert not st["regained_before_hb"]
+    assert "Ground station link regained" in texts(sim)
+
+
+def test_heartbeat_not_critical_after_a_failsafe_landing():
+    sim = Sim(airborne((0.0, 0.0, -1.5)), airborne_hold=True)
+    sim.cmd.set_param_override("COM_DL_LOSS_T", 1.0)
+    sim.cmd.set_param_override("NAV_DLL_ACT", 3)         # land
+
+    def script(s):
+        if s.t < 0.2:
+            s.cmd.gcs_link(seen=True)
+
+    sim.run(30.0, script, stop=lambda s: s.t > 2.0 and not s.ap.flight.armed)
+    a = sim.arrays()
+    assert "land" in set(a["mode"]) and not sim.ap.flight.armed
+    assert not sim.cmd.failsafe                            # HEARTBEAT: STANDBY, not CRITICAL
+    assert not any("regained" in t for t in texts(sim))
+    assert np.all(a["x"][-1:, 2] > -0.2)
