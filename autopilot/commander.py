@@ -69,6 +69,8 @@ class Commander:
         self.failsafes = FailsafeMonitor(self.param)
         self.failsafe_action = Action.NONE     # the active failsafe's (until the pilot acts)
         self.datalink = DatalinkWatch()      # the GCS heartbeat link (PX4's dataLinkCheck)
+        self._takeoff_alt_m: float | None = None   # TAKEOFF mode chosen disarmed: its altitude
+        self._ground_armed_since: float | None = None   # COM_DISARM_PRFLT's timer
         self.fence_enabled = True
         self._fence: Geofence | None = None
         self._fence_key = None
@@ -271,6 +273,11 @@ class Commander:
             self.flight.run([OperatorStep(self.mode is FlightMode.POSITION)], self.mode.value)
         elif self.mode is FlightMode.OFFBOARD and self._offboard_fresh():
             self.flight.run([OffboardStep()], "offboard")
+        elif self.mode is FlightMode.TAKEOFF:
+            # PX4: arming in Takeoff mode takes off (the mode was chosen while disarmed)
+            self.flight.takeoff(self.state, self._takeoff_alt_m
+                                if self._takeoff_alt_m is not None
+                                else self.param("MIS_TAKEOFF_ALT"))
         return ACCEPTED
 
     def disarm(self, force: bool = False) -> Outcome:
@@ -291,11 +298,15 @@ class Commander:
             return self.refuse(f"Takeoff denied: altitude {alt_m!r} m outside [0.5, 500]")
         if self.armed and not self.on_ground():
             return self.refuse("Takeoff denied: already flying")
-        if not self.armed:
-            out = self.arm()
-            if not out.ok:
-                return out
         alt = self.param("MIS_TAKEOFF_ALT") if alt_m is None else alt_m
+        if not self.armed:
+            # PX4: NAV_TAKEOFF (or the Takeoff mode) does not arm; it selects Takeoff and
+            # the vehicle climbs when it is armed
+            self._user()
+            self._takeoff_alt_m = alt
+            self.set_mode_name(FlightMode.TAKEOFF)
+            self.announce(SEV_INFO, f"Takeoff to {alt:g} m when armed")
+            return ACCEPTED
         self._user()
         self.flight.takeoff(self.state, alt)
         self.set_mode_name(FlightMode.TAKEOFF)
@@ -581,6 +592,24 @@ class Commander:
             self.ap.controller.reset()
             self.announce(SEV_CRITICAL, "Flight terminated: motors off")
 
+    def _disarm_preflight(self, t: float) -> None:
+        """COM_DISARM_PRFLT (PX4's meaning): armed on the ground this long without taking
+        off: disarm.  The timer runs while the flight logic is armed and on the ground with
+        nothing to fly (Phase.ARMED); a takeoff, a mission or an operator mode stops it."""
+        if self.flight.phase is not Phase.ARMED:
+            self._ground_armed_since = None
+            return
+        if self._ground_armed_since is None:
+            self._ground_armed_since = t
+            return
+        limit = self.param("COM_DISARM_PRFLT")
+        if limit > 0 and t - self._ground_armed_since >= limit:
+            self.flight.disarm()
+            self.ap.controller.reset()
+            self._ground_armed_since = None
+            self.announce(SEV_INFO, f"Disarmed: no takeoff within {limit:g} s of arming "
+                                    "(COM_DISARM_PRFLT)")
+
     # --- per frame ---------------------------------------------------------------------------
     def update(self) -> None:
         """Called after every control step: events of the flight logic, failsafes."""
@@ -618,6 +647,7 @@ class Commander:
         t = st.t_s
         if self.datalink.update(t, self.param("COM_DL_LOSS_T")):
             self._datalink_lost_announce()
+        self._disarm_preflight(t)
         self.fence_breach = self._fence_check(st.p_ned) if self.fence_enabled else None
         sticks, of = fl.sticks, fl.offboard
         ap = self.ap

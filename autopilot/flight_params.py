@@ -45,6 +45,8 @@ FLIGHT_PARAMS = (
                 "the descent slows to MPC_LAND_SPEED"),
     FlightParam("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s", "disarm this long after touchdown is "
                 "detected (0: at once)"),
+    FlightParam("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, "s", "disarm when armed this long on "
+                "the ground without taking off (PX4's meaning and default; -1 or 0: never)"),
     FlightParam("RTL_RETURN_ALT", 10.0, 2.0, 150.0, "m", "return altitude above home (PX4 60; "
                 "at 1 m/s climb a high default makes every return slow)"),
     FlightParam("RTL_MIN_DIST", 2.0, 0.0, 100.0, "m", "closer to home than this, return lands "

@@ -1,12 +1,22 @@
 """``quadsitl fly [MISSION] [--takeoff ALT]``: a whole flight from the command line.
 
-Waits for the vehicle (heartbeat, position, home), uploads the mission if one
-is given (checked completely first: a bad file sends nothing), arms (retrying
-while pre-arm checks fail, e.g. an estimator still converging), takes off,
-flies the mission (or hovers ``--hover`` seconds of vehicle time), returns and
-lands, and waits for the vehicle to disarm.  A live progress line shows the
-phase, mission item n/N, distance to the next item, altitude, speed and
-battery; a summary closes the flight.  Ctrl-C while airborne commands Return.
+Sends its ground-station heartbeat before anything else (so the vehicle
+knows a GCS is there before the first command), waits for the vehicle
+(heartbeat, position, home), uploads the mission if one is given (checked
+completely first: a bad file sends nothing), arms (retrying while pre-arm
+checks fail, e.g. an estimator still converging), takes off, flies the
+mission (or hovers ``--hover`` seconds of vehicle time), returns and lands,
+and waits for the vehicle to disarm.  A mission that ends in RTL or LAND
+(QGroundControl's default) is its own end: nothing more is commanded.  A
+live progress line shows the phase, mission item n/N, distance to the next
+item, altitude, speed and battery; a summary closes the flight.  Ctrl-C
+while airborne commands Return.
+
+Exit status: 0 only for a completed flight (took off, flew the mission or
+the hover, landed and disarmed); 1 when the vehicle landed or disarmed
+before that (the phase is named: "the vehicle disarmed during takeoff"), or
+left its mission; 2 for a refusal, a time-out or a lost vehicle.  Long
+STATUSTEXTs are shown whole (their chunks joined).
 
 Talks MAVLink only, with PX4's conventions (as QGroundControl and MAVSDK do):
 COMPONENT_ARM_DISARM; NAV_TAKEOFF with param7 = AMSL altitude (home + ALT);
@@ -62,6 +72,8 @@ class Flight:
         self.t_armed = None           # (wall, vehicle ms)
         self.t_landed = None
         self.airborne = False
+        self.incomplete: str | None = None     # why the flight did not complete, if it did not
+        self._texts_shown = target.texts_seen
 
     # --- receiving ------------------------------------------------------------------------
     def on_message(self, m) -> None:
@@ -80,17 +92,31 @@ class Flight:
             self.max_alt_m = max(self.max_alt_m, p[2])
             if p[2] > 0.5:
                 self.airborne = True
-        elif kind == "STATUSTEXT" and m.severity <= mavlink.MAV_SEVERITY_WARNING:
-            self.say(f"vehicle: {self.tel.statustext[-1][2]}")
+        elif kind == "STATUSTEXT":
+            new = self.target.texts_seen - self._texts_shown     # whole texts (chunks joined)
+            self._texts_shown = self.target.texts_seen
+            for severity, text in list(self.target.statustexts)[-new:] if new else ():
+                if severity <= mavlink.MAV_SEVERITY_WARNING:
+                    self.say(f"vehicle: {text}")
         if self.first_battery is None and self.tel.battery is not None:
             self.first_battery = self.tel.battery
 
-    def pump(self, until, what: str, timeout: float | None = None) -> None:
-        """Receive and show progress until ``until()``; UserError on timeout or a lost vehicle."""
+    def pump(self, until, what: str, timeout: float | None = None,
+             landing_ends: bool = False) -> None:
+        """Receive and show progress until ``until()``; UserError on timeout or a lost vehicle,
+        :class:`FlightEnded` when the vehicle lands or disarms first (unless
+        ``landing_ends``: this wait is for the landing)."""
         from .cli import UserError
         limit = self.deadline if timeout is None else min(self.deadline,
                                                             self.link.clock() + timeout)
         while not until():
+            if not landing_ends and self.t_armed is not None:
+                if not self.tel.armed:
+                    raise FlightEnded(f"the vehicle disarmed during {self.phase} "
+                                      f"(mode {self.tel.mode})")
+                if self.airborne and self.tel.on_ground:
+                    raise FlightEnded(f"the vehicle landed during {self.phase} "
+                                      f"(mode {self.tel.mode})")
             for m in self.link.recv(0.05):
                 self.on_message(m)
             now = self.link.clock()
@@ -234,9 +260,27 @@ class Flight:
         self.pump(lambda: self.tel.mode == "mission" or self._mission_done(n),
                   "waiting for mission mode", 10.0)
         self.say(f"mission started ({n} items)")
-        self.pump(lambda: self._mission_done(n) or self._left_mission(), "flying the mission")
-        if self._left_mission() and not self._mission_done(n):
-            self.say(f"the vehicle left the mission: mode {self.tel.mode}")
+        self.pump(lambda: self._mission_done(n) or self._left_mission(n), "flying the mission",
+                  landing_ends=self.ends_by_itself())
+        if not self._mission_done(n):
+            if self._landed() or self.tel.on_ground:
+                raise FlightEnded(f"the vehicle landed during the mission at item "
+                                  f"{self._item_text(n)} (mode {self.tel.mode})")
+            self.incomplete = f"the vehicle left the mission at item {self._item_text(n)}: " \
+                              f"mode {self.tel.mode}"
+            self.say(self.incomplete)
+
+    def ends_by_itself(self) -> bool:
+        """The mission's last item is RTL or LAND: the mission lands the vehicle itself."""
+        return bool(self.items) and self.items[-1].command in LAND_COMMANDS
+
+    def _item_text(self, n: int) -> str:
+        mc = self.tel.mission_current
+        return f"{min(mc[0] + 1, n)}/{n}" if mc is not None else f"?/{n}"
+
+    def _at_last_item(self, n: int) -> bool:
+        mc = self.tel.mission_current
+        return (mc is not None and mc[0] >= n - 1) or (n - 2) in self.tel.reached
 
     def _mission_done(self, n: int) -> bool:
         t = self.tel
@@ -245,9 +289,14 @@ class Flight:
             return True
         if (n - 1) in t.reached:
             return True
-        return self._landed()
+        # a mission ending in RTL/LAND: flying its last item, and down
+        return self.ends_by_itself() and self._at_last_item(n) and (
+            self._landed() or (self.airborne and bool(t.on_ground)))
 
-    def _left_mission(self) -> bool:
+    def _left_mission(self, n: int) -> bool:
+        if self.ends_by_itself() and self._at_last_item(n) and self.tel.mode in ("return",
+                                                                                 "land"):
+            return False                        # its own RTL/LAND (PX4 shows it as the mode)
         return self.tel.mode in ("return", "land", "position", "altitude", "manual")
 
     def _landed(self) -> bool:
@@ -267,8 +316,9 @@ class Flight:
 
     def return_and_land(self) -> None:
         from .cli import UserError
-        if not self._landed() and not (self.items and self.items[-1].command in LAND_COMMANDS
-                                       and self.tel.mode in ("return", "land")):
+        down = self._landed() or (self.airborne and bool(self.tel.on_ground))
+        own_end = self.ends_by_itself() and self.incomplete is None
+        if not down and not own_end and self.tel.mode not in ("return", "land"):
             self.set_phase("return")
             since = len(self.target.statustexts)
             cmd = self.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
@@ -277,8 +327,8 @@ class Flight:
                 cmd = self.command(cmd_id, params)
                 if not cmd.accepted:
                     raise UserError(f"return refused: {self.refusal(cmd, since)}")
-        self.set_phase("returning")
-        self.pump(lambda: not self.tel.armed, "returning and landing")
+        self.set_phase("landing" if own_end else "returning")
+        self.pump(lambda: not self.tel.armed, "returning and landing", landing_ends=True)
         self.t_landed = (self.link.clock(), self.vehicle_ms())
 
     def summary(self) -> str:
@@ -310,6 +360,10 @@ class Flight:
         return "fly: landed and disarmed: " + ", ".join(parts)
 
 
+class FlightEnded(Exception):
+    """The vehicle landed or disarmed before the flight completed (exit status 1)."""
+
+
 def mission_takeoff_alt(plan) -> float | None:
     """The altitude of the mission's first item if it is a takeoff in a relative frame."""
     if plan is None or not plan.mission:
@@ -338,6 +392,7 @@ def _cmd_fly(args) -> int:
         raise UserError(f"--takeoff {args.takeoff:g}: expected 0.5 .. 100 m")
     link, target = connect(args, tlog=args.tlog)
     with link:
+        link.heartbeat_now()          # the vehicle hears a GCS before any command
         flight = Flight(link, target, args, plan.mission if plan else ())
         if target.armed:
             raise UserError("the vehicle is already armed; land and disarm it first")
@@ -354,12 +409,18 @@ def _cmd_fly(args) -> int:
             else:
                 flight.hover(args.hover)
             flight.return_and_land()
+        except FlightEnded as exc:
+            flight.say(f"fly: flight not completed: {exc}")
+            return 1
         except KeyboardInterrupt:
             if flight.tel.armed:
                 flight.say("interrupted: commanding Return")
                 flight.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
             return 130
         flight.say(flight.summary())
+        if flight.incomplete:
+            flight.say(f"fly: flight not completed: {flight.incomplete}")
+            return 1
     return 0
 
 

@@ -186,12 +186,18 @@ class Link:
                 log.debug("send to %s: %s", addr, exc)
 
     def _service(self, now: float) -> None:
-        if self.send_heartbeat and now - self._heartbeat_at >= HEARTBEAT_PERIOD_S:
-            self._heartbeat_at = now
-            if self.peers or self.kind != "udpin":
-                self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
-                                                    mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                    mavlink.MAV_STATE_ACTIVE))
+        # udpin: the first heartbeat goes out as soon as a peer is known (the period
+        # counts from a heartbeat sent, not from a turn that had no one to send to)
+        if self.send_heartbeat and now - self._heartbeat_at >= HEARTBEAT_PERIOD_S \
+                and (self.peers or self.kind != "udpin"):
+            self.heartbeat_now(now)
+
+    def heartbeat_now(self, now: float | None = None) -> None:
+        """Send our GCS heartbeat at once (a tool does so before its first command)."""
+        self._heartbeat_at = self.clock() if now is None else now
+        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                            mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                            mavlink.MAV_STATE_ACTIVE))
 
     # --- receiving --------------------------------------------------------------------------
     def recv(self, timeout: float = 0.0) -> list:

@@ -18,7 +18,8 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from . import px4
-from .link import DEFAULT_CONNECT, Link, LinkError, decode_text, is_vehicle_heartbeat, mavlink
+from .link import DEFAULT_CONNECT, Link, LinkError, is_vehicle_heartbeat, mavlink
+from .statustext import StatusTextJoiner
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +44,9 @@ class Target:
     system: int
     component: int
     heartbeat: object
-    statustexts: deque = field(default_factory=lambda: deque(maxlen=50))
+    statustexts: deque = field(default_factory=lambda: deque(maxlen=50))   # whole texts
+    _joiner: StatusTextJoiner = field(default_factory=StatusTextJoiner, repr=False)
+    texts_seen: int = 0             # whole texts ever kept (an index that never wraps)
 
     @property
     def is_px4(self) -> bool:
@@ -57,7 +60,9 @@ class Target:
         if kind == "HEARTBEAT" and m.get_srcComponent() == self.component:
             self.heartbeat = m
         elif kind == "STATUSTEXT":
-            self.statustexts.append((m.severity, decode_text(m.text)))
+            for severity, text in self._joiner.feed(m):
+                self.statustexts.append((severity, text))
+                self.texts_seen += 1
 
     @property
     def armed(self) -> bool:

@@ -49,12 +49,13 @@ def test_gcs_that_left_on_the_ground_does_not_fail_the_next_flight():
         if s.t >= 2.5 and "to" not in st:             # 2 s after its last one (> 1 s)
             st["lost_before"] = s.cmd.datalink.lost
             st["status_before"] = s.cmd.failsafe
+            st["arm"] = s.cmd.arm()                # a script: arm, then take off
             st["to"] = s.cmd.takeoff(3.0)
 
     sim.run(8.0, script)
     a = sim.arrays()
     assert st["lost_before"] and not st["status_before"]   # lost, but nothing acts on ground
-    assert st["to"].ok
+    assert st["arm"].ok and st["to"].ok
     assert "return" not in set(a["mode"]) and sim.cmd.failsafe_action is Action.NONE
     assert sim.cmd.mode is FlightMode.HOLD                  # takeoff completed, holding
     # 3 m above the resting centre of mass (0.1 m): 0.05 m covers the hold's settling
@@ -103,3 +104,50 @@ def test_heartbeat_not_critical_after_a_failsafe_landing():
     assert not sim.cmd.failsafe                            # HEARTBEAT: STANDBY, not CRITICAL
     assert not any("regained" in t for t in texts(sim))
     assert np.all(a["x"][-1:, 2] > -0.2)
+
+
+# --- takeoff while disarmed, COM_DISARM_PRFLT ---------------------------------------------------
+def test_takeoff_while_disarmed_selects_takeoff_and_arming_climbs():
+    """PX4: NAV_TAKEOFF does not arm; it selects Takeoff, and arming then takes off."""
+    sim = Sim()
+    st = {}
+
+    def script(s):
+        if s.t >= 0.2 and "to" not in st:
+            st["to"] = s.cmd.takeoff(2.0)
+            st["armed_after_to"] = s.ap.flight.armed
+        if s.t >= 1.0 and "arm" not in st:
+            st["z_before_arm"] = float(s.plant.x[2])
+            st["arm"] = s.cmd.arm()
+
+    sim.run(6.0, script)
+    a = sim.arrays()
+    assert st["to"].ok and not st["armed_after_to"]
+    assert abs(st["z_before_arm"] - (-0.1)) < 0.01              # still resting on the ground
+    assert st["arm"].ok
+    assert abs(a["x"][-1, 2] - (-2.1)) < 0.05                   # 2 m above the resting CoM
+    assert "Takeoff to 2 m when armed" in texts(sim)
+
+
+def test_disarms_when_armed_on_the_ground_without_takeoff():
+    sim = Sim()
+    sim.cmd.set_param_override("COM_DISARM_PRFLT", 2.0)
+    st = {}
+
+    def script(s):
+        if s.t >= 0.2 and "arm" not in st:
+            st["arm"] = s.cmd.arm()
+            st["t_arm"] = s.t
+        if "t_disarm" not in st and "arm" in st and not s.ap.flight.armed:
+            st["t_disarm"] = s.t
+
+    sim.run(3.0, script)
+    assert st["arm"].ok
+    # the timer starts at the first frame after arming (one 4 ms frame)
+    assert 2.0 <= st["t_disarm"] - st["t_arm"] <= 2.0 + 0.008 + 1e-9
+    assert any("COM_DISARM_PRFLT" in t for t in texts(sim))
+    off = Sim()
+    off.cmd.set_param_override("COM_DISARM_PRFLT", -1.0)
+    off.run(0.3, lambda s: s.cmd.arm() if not s.ap.flight.armed else None)
+    off.run(3.0)
+    assert off.ap.flight.armed                                   # -1: never

@@ -58,6 +58,7 @@ def test_takeoff_hold_land_and_auto_disarm():
 
     def script(s):
         if s.t >= 0.2 and "to" not in st:
+            st["arm"] = s.cmd.arm()
             st["to"] = s.cmd.takeoff(3.0)
         if s.t >= 8.0 and "land" not in st:
             st["land"] = s.cmd.land()

@@ -63,6 +63,7 @@ def test_fuzzed_ports_keep_the_vehicle_flying_and_answering(tmp_path):
         assert g.recv("HEARTBEAT", 10.0)
         g.mav.param_set_send(sim.sysid, 1, b"MIS_TAKEOFF_ALT", 3.0, M.MAV_PARAM_TYPE_REAL32)
         assert g.recv("PARAM_VALUE", 3.0, lambda p: p.param_id == "MIS_TAKEOFF_ALT")
+        assert g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
         assert g.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
                          math.nan).result == M.MAV_RESULT_ACCEPTED
         hover = g.wait(lambda p: abs(p.relative_alt - 3000) < 150, 60.0, "GLOBAL_POSITION_INT")

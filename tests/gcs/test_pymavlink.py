@@ -193,8 +193,10 @@ def test_standard_modes(sim, gcs):
 def test_flight_mode_names_through_a_takeoff_and_landing(sim, gcs):
     gcs.mav.param_set_send(sim.sysid, 1, b"MIS_TAKEOFF_ALT", 3.0, M.MAV_PARAM_TYPE_REAL32)
     assert gcs.recv("PARAM_VALUE", 3.0, lambda p: p.param_id == "MIS_TAKEOFF_ALT")
+    # PX4: NAV_TAKEOFF selects Takeoff and does not arm; arming then takes off
     assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
                        math.nan).result == M.MAV_RESULT_ACCEPTED
+    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     seen = set()
 
     def names(m):                  # heartbeats, and CURRENT_MODE (sent at once on a change)
