@@ -93,7 +93,7 @@ def build_autopilot(args: argparse.Namespace):
 
 def _cmd_autopilot(args: argparse.Namespace) -> int:
     from gcs_tools.lifeline import die_with_parent
-    die_with_parent()                    # started by quadsitl up: end with it (SIGTERM)
+    die_with_parent()                    # started by quadsitl up: end with it
     from .gcs import attach
     from gcs_tools.cli import UserError
     ap = build_autopilot(args)
@@ -103,6 +103,8 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     signal.signal(signal.SIGTERM, ap.stop)
     signal.signal(signal.SIGINT, ap.stop)
+    from gcs_tools.lifeline import stop_on_parent_death
+    stop_on_parent_death(ap.stop)
     log.info("autopilot system %d, estimator %s, plant at %s:%d", ap.system_id,
              args.estimator, *ap.plant_addr)
     try:

@@ -52,15 +52,7 @@ class Child:
         return self.proc is not None and self.proc.poll() is None
 
     def stop(self, timeout: float = 10.0) -> None:
-        if self.alive():
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.log_file:
-            self.log_file.close()
+        stop_all([self], timeout)
 
     def last_lines(self, n: int = 5) -> str:
         try:
@@ -170,6 +162,30 @@ def spin_window_us(lockstep: bool, spin_us: float | None, instances: int,
     return spin_us
 
 
+# Ctrl-C: the children get time to close their logs.  SIGTERM and SIGHUP (a closed
+# terminal, a service manager) promise no process and no bound port after 2 s: a shorter
+# grace, then SIGKILL, which needs no CPU time of a busy machine.
+STOP_GRACE_S = {signal.SIGINT: 10.0, signal.SIGTERM: 1.2, signal.SIGHUP: 1.2}
+
+
+def stop_all(children: list[Child], grace_s: float) -> None:
+    """SIGTERM to every child at once, then SIGKILL to any still running after ``grace_s``."""
+    for c in children:
+        if c.alive():
+            c.proc.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for c in children:
+        if c.proc is not None:
+            try:
+                c.proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.proc.kill()
+                c.proc.wait()
+        if c.log_file:
+            c.log_file.close()
+            c.log_file = None
+
+
 def _cmd_up(args: argparse.Namespace) -> int:
     from gcs_tools.cli import UserError
     if args.instances < 1:
@@ -251,8 +267,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
         print("stopping", flush=True)
         return 0
     finally:
-        for c in reversed(children):
-            c.stop()
+        stop_all(list(reversed(children)), STOP_GRACE_S.get(stopping["signal"], 10.0))
 
 
 def register(sub) -> None:

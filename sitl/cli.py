@@ -72,7 +72,7 @@ def lockstep_spin_s(spin_us: float | None, default_us: float) -> float:
 
 def _cmd_plant(args: argparse.Namespace) -> int:
     from gcs_tools.lifeline import die_with_parent
-    die_with_parent()                    # started by quadsitl up: end with it (SIGTERM)
+    die_with_parent()                    # started by quadsitl up: end with it
     from .initial_state import load_initial_state
     from .model import load_vehicle
     from .plant import DEFAULT_HOME, Plant, Rates
@@ -122,6 +122,8 @@ def _cmd_plant(args: argparse.Namespace) -> int:
                 from gcs_tools.cli import UserError
                 raise UserError(f"--noise-scale: {reason}")
     install_signal_handlers(server)
+    from gcs_tools.lifeline import stop_on_parent_death
+    stop_on_parent_death(server.stop)
     log.info("plant %s (%s) on udp %s:%d, %s, run dir %s", vehicle.name, plant.model.variant,
              cfg.host, cfg.port, "lockstep" if cfg.lockstep else f"{speed:g}x real time",
              run_dir)

@@ -242,12 +242,26 @@ class GcsFace:
             self.commands.tick()
             self.missions.tick()
             self.monitor.tick()
+            self._send_readiness_change()
             self.guided.refresh()
             for link in self.links:
                 link.refresh_signing()
             if self.tlog is not None:
                 self.tlog.flush()
         self.telemetry.tick()
+
+    _readiness_sent = None
+
+    def _send_readiness_change(self) -> None:
+        """SYS_STATUS, HEARTBEAT and HOME_POSITION at once when the readiness changes
+        (estimate usable, arming would pass): see VehicleView.readiness."""
+        now = self.view.readiness()
+        if now == self._readiness_sent:
+            return
+        self._readiness_sent = now
+        for msg in (self.view.sys_status(), self.view.heartbeat(), self.view.home_position()):
+            if msg is not None:
+                self.broadcast(msg)
 
     def close(self) -> None:
         for link in self.links:

@@ -138,7 +138,21 @@ class VehicleView:
         return self.commander.mode
 
     def ready(self) -> bool:
+        """The estimate is usable (the estimator's part of the pre-arm checks)."""
         return self.ap.state is not None and self.ap.source.ready()
+
+    def armable(self) -> bool:
+        """Arming would pass now: the Commander's own pre-arm checks, nothing else."""
+        cm = self.commander
+        return cm.armed or not cm.prearm_failures()
+
+    def readiness(self) -> tuple[bool, bool]:
+        """(estimate usable, arming would pass): what the readiness bits and the heartbeat's
+        system_status say.  The face sends SYS_STATUS, HEARTBEAT and HOME_POSITION at once
+        when it changes, so MAVSDK's ``health.is_armable`` / ``is_global_position_ok`` /
+        ``is_home_position_ok`` flip within one of its slow ticks of the Commander's checks,
+        not a 1 Hz stream period later."""
+        return self.ready(), self.armable()
 
     def failsafe(self) -> bool:
         """A failsafe is acting (HEARTBEAT system_status CRITICAL)."""
@@ -158,7 +172,7 @@ class VehicleView:
         armed = self.commander.armed
         return self.mav.heartbeat_encode(
             ident.mav_type, ident.autopilot, ident.base_mode(mode, armed),
-            ident.custom_mode(mode), system_status(armed, self.ready(), self.failsafe()))
+            ident.custom_mode(mode), system_status(armed, self.armable(), self.failsafe()))
 
     HEALTH_WINDOW_S = 0.5
 
@@ -173,8 +187,11 @@ class VehicleView:
         for fields, sensor in self._FIELD_BITS:
             if bits & fields:
                 health |= sensor
+        # MAVSDK reads the GPS bit (present and healthy) as is_global_position_ok: healthy
+        # only with a 3D fix and an estimate that uses it (PX4 likewise reports the GPS
+        # healthy only when the estimator's GPS checks pass)
         if self.hil.gps is not None and self.hil.gps.fix_type >= 3 and \
-                now - self.hil.gps_wall_s < 2.0:
+                now - self.hil.gps_wall_s < 2.0 and self.ready():
             health |= M.MAV_SYS_STATUS_SENSOR_GPS
         if self.ap.frames > self._frames_at_report:
             health |= M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
@@ -192,7 +209,7 @@ class VehicleView:
         crit = float(self.params.get("BAT_CRIT_THR")) * 100 if self.params is not None else 7.0
         if ap.v_bus >= getattr(cm, "battery_min_v", 0.0) and (remaining < 0 or remaining > crit):
             health |= M.MAV_SYS_STATUS_SENSOR_BATTERY
-        if cm.armed or not cm.prearm_failures():
+        if self.armable():                 # MAVSDK's is_armable reads this bit alone
             health |= M.MAV_SYS_STATUS_PREARM_CHECK
         present = self.SENSORS_PRESENT | M.MAV_SYS_STATUS_GEOFENCE
         enabled = present
@@ -325,7 +342,9 @@ class VehicleView:
     def home_position(self):
         home = self.commander.home
         origin = self.ap.home()
-        if home is None:
+        # not before the estimate is usable: MAVSDK's is_home_position_ok is "a
+        # HOME_POSITION arrived", and PX4 sets home only from a valid global position
+        if home is None or not self.ready():
             return None
         lat, lon, alt = home[0], home[1], home[2]
         x = y = z = 0.0
