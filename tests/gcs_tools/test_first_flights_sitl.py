@@ -197,6 +197,7 @@ def test_a_gcs_that_left_on_the_ground_does_not_fail_the_next_flight(vehicle):
     api = Client(API, 200, gcs_heartbeat=False)       # a script: never sends a heartbeat
     try:
         assert gcs.pump(10.0, lambda c: "HEARTBEAT" in c.last)
+        # 1 s (the minimum): this GCS beats at 2 Hz
         for name, value in (("COM_DL_LOSS_T", 1.0), ("MIS_TAKEOFF_ALT", 3.0),
                             ("RTL_RETURN_ALT", 3.0)):
             gcs.set_param(name, value)
@@ -234,6 +235,10 @@ def test_a_gcs_that_left_on_the_ground_does_not_fail_the_next_flight(vehicle):
         assert api.pump(3.0, lambda c: c.last["HEARTBEAT"].system_status
                         == M.MAV_STATE_STANDBY)
     finally:
+        # back to the default for the next tests' 1 Hz heartbeats (a 1 s time-out beside
+        # 1 Hz heartbeats would judge every late one a loss)
+        gcs.gcs_heartbeat = True
+        gcs.set_param("COM_DL_LOSS_T", 10.0)
         gcs.close()
         api.close()
 
