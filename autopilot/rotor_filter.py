@@ -41,6 +41,13 @@ class RotorSpeedFilter:
         for k, uk in enumerate(np.asarray(u, dtype=float).tolist()):
             a = self.a[k]
             e = math.exp(a * dt)
+            if uk <= 0.0:
+                # Motor off (disarmed): the rotor spins down towards 0.  The hover
+                # linearization would predict Ω_h − (b/|a|)·u_h ≈ 70 rad/s at 0 V, and the
+                # filter settled at a quarter of it against 0-rpm measurements (191 rpm
+                # reported while disarmed); far from hover the linear model does not hold.
+                est[k] = e * est[k]
+                continue
             x = e * (est[k] - self.omega_h[k]) + (e - 1.0) / a * self.b[k] * (uk - self.u_h[k])
             est[k] = max(self.omega_h[k] + x, 0.0)
 

@@ -81,3 +81,23 @@ def test_bad_measurements_are_ignored(schedule):
         f.correct(k, 360.0)
     f.correct(1, math.inf)
     np.testing.assert_array_equal(f.value(), [360.0] * 4)
+
+
+def test_reads_zero_with_the_motors_off(schedule):
+    """Disarmed (0 V) with a stopped rotor read as 0 rpm: the estimate is 0 (issue 19: the
+    hover linearization had it settle at 20 rad/s, 191 rpm in ESC_TELEMETRY)."""
+    f = RotorSpeedFilter(schedule)
+    for j in range(4):
+        f.correct(j, 0.0)
+    for _ in range(2500):                                  # 10 s of frames
+        f.predict([0.0] * 4, DT)
+        for j in range(4):
+            f.correct(j, 0.0)
+    assert np.all(f.value() == 0.0)
+    # spinning down from hover with 0 V: decays to 0 (no floor above it)
+    g = RotorSpeedFilter(schedule)
+    for j in range(4):
+        g.correct(j, g.omega_h[j])
+    for _ in range(1000):                                  # 4 s = 33 time constants
+        g.predict([0.0] * 4, DT)
+    assert np.all(g.value() < 1e-6 * np.array(g.omega_h))
