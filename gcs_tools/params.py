@@ -171,6 +171,7 @@ class ParamClient:
             deadline = self.link.clock() + READ_TIMEOUT_S
             while self.link.clock() < deadline:
                 for m in self.link.recv(0.1):
+                    self.target.note(m)           # a refusal's STATUSTEXT gives the reason
                     if self._ours(m) and decode_text(m.param_id) == name:
                         echo = decode_value(m, self.bytewise)
                         if same_value(echo, value, ptype):
@@ -230,12 +231,18 @@ def _cmd_set(args) -> int:
             value = paramfile.parse_value(args.value, ptype, args.name)
         except ParamFileError as exc:
             raise UserError(str(exc)) from None
+        since = len(target.statustexts)
         ok, echo = client.set(args.name, value, ptype)
         if not ok:
             if echo is None:
                 raise UserError(f"{args.name}: no PARAM_VALUE echo after {READ_RETRIES} tries")
+            # the vehicle says why (e.g. "Param refused: X: 1000 outside [0, 20]")
+            why = next((t for _, t in reversed(list(target.statustexts)[since:])
+                        if t.startswith("Param refused:")), "")
+            why = why[len("Param refused:"):].strip() if why else \
+                "read-only or out of range?"
             raise UserError(f"{args.name}: the vehicle kept {_show(echo, ptype)} (asked for "
-                            f"{_show(value, ptype)}; read-only or out of range?)")
+                            f"{_show(value, ptype)}; {why})")
         print(f"{args.name}: {_show(old, ptype)} -> {_show(echo, ptype)} "
               f"({TYPE_NAMES.get(ptype, ptype)})")
     return 0

@@ -4,7 +4,10 @@ From a run directory (the plant's ``truth.npy`` and, if present, the
 autopilot's ``control.npy``) or from any MAVLink ``.tlog`` (what a ground
 station saw: ATTITUDE, LOCAL_POSITION_NED, ...), write PNG files:
 
-- ``attitude.png``   roll, pitch, yaw (3-2-1, deg) against the reference frame's
+- ``attitude.png``   roll, pitch, yaw against the reference frame's, as E123 angles
+                     of the body relative to level-north (deg): the paper's sequence,
+                     the one ``--initial-state`` files take (a 20/20/20 start plots
+                     as 20/20/20); MAVLink's 3-2-1 ATTITUDE is converted
 - ``position.png``   north, east, down against the references
 - ``velocity.png``   north, east, down velocity against the references
 - ``rotors.png``     rotor speeds
@@ -33,11 +36,40 @@ def _mpl():
 
 
 def euler321_deg(q0, q1, q2, q3):
-    """Aerospace roll, pitch, yaw (deg) of q_ned_b arrays (for display only)."""
+    """Aerospace (3-2-1) roll, pitch, yaw (deg) of q_ned_b arrays, as MAVLink's ATTITUDE."""
     roll = np.arctan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1 * q1 + q2 * q2))
     pitch = np.arcsin(np.clip(2 * (q0 * q2 - q3 * q1), -1, 1))
     yaw = np.arctan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
     return np.degrees(roll), np.degrees(pitch), np.degrees(yaw)
+
+
+def e123_deg(q0, q1, q2, q3):
+    """E123 roll, pitch, yaw (deg) of the body relative to level-north, from q_ned_b arrays:
+    R_br = R3(yaw) R2(pitch) R1(roll) with R_br = R_ibᵀ (sitl.model.frames'
+    ``e123_from_dcm_br``, docs/model.md §1), the angles of ``--initial-state`` files."""
+    q0, q1, q2, q3 = (np.asarray(v, dtype=float) for v in (q0, q1, q2, q3))
+    r20 = 2 * (q1 * q3 + q0 * q2)                    # R_br[2,0] = R_ib[0,2]
+    r21 = 2 * (q2 * q3 - q0 * q1)                    # R_br[2,1] = R_ib[1,2]
+    r22 = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    r10 = 2 * (q1 * q2 - q0 * q3)                    # R_br[1,0] = R_ib[0,1]
+    r00 = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
+    pitch = np.arcsin(np.clip(r20, -1, 1))
+    roll = np.arctan2(-r21, r22)
+    yaw = np.arctan2(-r10, r00)
+    return np.degrees(roll), np.degrees(pitch), np.degrees(yaw)
+
+
+def quat_from_euler321(roll_rad, pitch_rad, yaw_rad):
+    """q_ned_b (scalar first) arrays of 3-2-1 angles (MAVLink's ATTITUDE)."""
+    cr, sr = np.cos(np.asarray(roll_rad) / 2), np.sin(np.asarray(roll_rad) / 2)
+    cp, sp = np.cos(np.asarray(pitch_rad) / 2), np.sin(np.asarray(pitch_rad) / 2)
+    cy, sy = np.cos(np.asarray(yaw_rad) / 2), np.sin(np.asarray(yaw_rad) / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+def e123_deg_from_euler321(roll_rad, pitch_rad, yaw_rad):
+    return e123_deg(*quat_from_euler321(roll_rad, pitch_rad, yaw_rad))
 
 
 def load_run(path: Path, sysid: int | None = None) -> dict:
@@ -54,7 +86,7 @@ def load_run(path: Path, sysid: int | None = None) -> dict:
         for a in "ned":
             d[f"p_{a}"] = L[f"p_{a}_m"]
             d[f"v_{a}"] = L[f"v_{a}_m_s"]
-        d["roll"], d["pitch"], d["yaw"] = euler321_deg(L["q0"], L["q1"], L["q2"], L["q3"])
+        d["roll"], d["pitch"], d["yaw"] = e123_deg(L["q0"], L["q1"], L["q2"], L["q3"])
         for j in range(1, 5):
             d[f"omega{j}"] = L[f"omega{j}_rad_s"]
             d[f"u{j}"] = L[f"u{j}_V"]
@@ -70,9 +102,9 @@ def load_run(path: Path, sysid: int | None = None) -> dict:
             for a in "ned":
                 d[f"p_ref_{a}"] = C[f"p_ref_{a}_m"]
                 d[f"v_ref_{a}"] = C[f"v_ref_{a}_m_s"]
-            d["ref_roll"] = np.degrees(C["ref_roll_rad"])
-            d["ref_pitch"] = np.degrees(C["ref_pitch_rad"])
-            d["ref_yaw"] = np.degrees(C["ref_heading_rad"])
+            # the control log keeps r's 3-2-1 tilt and heading: the same E123 as the body's
+            d["ref_roll"], d["ref_pitch"], d["ref_yaw"] = e123_deg_from_euler321(
+                C["ref_roll_rad"], C["ref_pitch_rad"], C["ref_heading_rad"])
         return d
     if path.is_file():
         return _load_tlog(path, sysid)
@@ -125,8 +157,7 @@ def _load_tlog(path: Path, sysid: int | None = None) -> dict:
             armed = bool(m.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             rows["ARMED"].append((wall, armed))
         elif kind == "ATTITUDE":
-            rows["ATT"].append((t, math.degrees(m.roll), math.degrees(m.pitch),
-                                math.degrees(m.yaw)))
+            rows["ATT"].append((t, m.roll, m.pitch, m.yaw))      # 3-2-1, rad
         elif kind == "LOCAL_POSITION_NED":
             rows["POS"].append((t, m.x, m.y, m.z, m.vx, m.vy, m.vz))
         elif kind == "BATTERY_STATUS" and m.voltages[0] < 65535:
@@ -138,7 +169,7 @@ def _load_tlog(path: Path, sysid: int | None = None) -> dict:
         elif kind == "POSITION_TARGET_LOCAL_NED":
             rows["PREF"].append((t, m.x, m.y, m.z, m.vx, m.vy, m.vz))
         elif kind == "ATTITUDE_TARGET":
-            rows["AREF"].append((t, *euler321_deg(*[np.array(q) for q in m.q])))
+            rows["AREF"].append((t, *e123_deg(*[np.array(q) for q in m.q])))
     if vehicle is None:
         raise ValueError(f"{path}: no vehicle heartbeat in this log")
     if not rows["ATT"] and not rows["POS"]:
@@ -163,7 +194,7 @@ def _load_tlog(path: Path, sysid: int | None = None) -> dict:
     if rows["ATT"]:
         a = np.array(rows["ATT"], dtype=float)
         d["att_t"] = a[:, 0]
-        d["roll"], d["pitch"], d["yaw"] = a[:, 1], a[:, 2], a[:, 3]
+        d["roll"], d["pitch"], d["yaw"] = e123_deg_from_euler321(a[:, 1], a[:, 2], a[:, 3])
     if rows["PREF"]:
         a = np.array(rows["PREF"], dtype=float)
         d["ref_t"] = a[:, 0]
@@ -259,7 +290,8 @@ def plot_run(d: dict, out: Path) -> list[Path]:
             ax.set_ylabel(f"{name} (deg)")
             ax.grid(True)
             ax.legend(loc="best", fontsize=8)
-        axes[0].set_title(f"attitude (3-2-1 Euler angles), {title}")
+        axes[0].set_title(f"attitude: E123 angles vs level-north (as --initial-state), "
+                          f"{title}", fontsize=9)
         axes[-1].set_xlabel(tlabel)
         _save(fig, out, "attitude.png", written)
         plt.close(fig)

@@ -340,3 +340,11 @@ def test_children_end_with_the_launcher(tmp_path, signum):
         for k in kids:                            # a failed test leaves nothing behind
             if _alive(k):
                 os.kill(k, signal.SIGKILL)
+
+
+# --- 6. smaller items on the same vehicle ------------------------------------------------------
+def test_a_refused_parameter_states_its_range(vehicle, capsys):
+    vehicle.wait_up()
+    assert main(["params", "set", "COM_DISARM_PRFLT", "1000", *CONNECT]) == 2
+    err = capsys.readouterr().err
+    assert "outside [-1, 20]" in err and "kept 10" in err, err

@@ -65,3 +65,17 @@ def test_plot_cli_from_a_tlog(tmp_path, capsys):
     (tmp_path / "junk.tlog").write_bytes(b"\x00" * 100)
     assert main(["plot", str(tmp_path / "junk.tlog"), "-o", str(out)]) == 2
     assert main(["plot", str(tmp_path / "nope"), "-o", str(out)]) == 2
+
+
+def test_attitude_angles_are_the_initial_state_files_e123():
+    """Issue 19: a 20/20/20 E123 start plotted as 26/10.7/26 (3-2-1).  The plots' angles are
+    the initial-state files' E123, from a quaternion and from MAVLink's 3-2-1 ATTITUDE."""
+    from gcs_tools.plots import e123_deg, e123_deg_from_euler321, euler321_deg
+    from sitl.initial_state import InitialStateFile, to_initial_state
+    spec = InitialStateFile(attitude_e123_deg=(20.0, 20.0, 20.0))
+    q = to_initial_state(spec).q_ned_b
+    # float64 round trips: 1e-9 deg is far above the ~1e-14 rad rounding of a few products
+    assert np.allclose(e123_deg(*q), (20.0, 20.0, 20.0), atol=1e-9)
+    r321 = np.radians(euler321_deg(*q))
+    assert not np.allclose(np.degrees(r321), 20.0, atol=1.0)     # the other convention
+    assert np.allclose(e123_deg_from_euler321(*r321), (20.0, 20.0, 20.0), atol=1e-9)
