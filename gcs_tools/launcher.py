@@ -13,7 +13,10 @@ its children with it (:mod:`gcs_tools.lifeline`: they get SIGTERM).
 offsets: plant HIL port 4560+i; the autopilot sends to 127.0.0.1:14550 from
 18570+i (every vehicle on the one QGroundControl port, told apart by system
 id) and to 127.0.0.1:14540+i from 14580+i (one API port per vehicle).  Each
-vehicle logs into ``RUN_DIR/vehicle<id>``; one summary lists them all.  The
+vehicle logs into ``RUN_DIR/vehicle<id>``; one summary lists them all.  As in
+PX4's multi-vehicle SITL (``sitl_multiple_run.sh`` spawns vehicle N at 3·N m
+along its world's y axis, north in Gazebo's ENU), the k-th vehicle of a
+launch starts :data:`SPACING_M` · k metres north of the first one's home.  The
 ports are checked before anything starts, so a second ``quadsitl up`` on the
 same instances fails at once with the port it needs.
 """
@@ -33,6 +36,7 @@ from pathlib import Path
 log = logging.getLogger(__name__)
 
 READY_TIMEOUT_S = 300.0      # first start designs the gain schedule (cached afterwards)
+SPACING_M = 3.0              # between the vehicles of one launch, north (PX4 SITL's 3 m)
 
 
 @dataclass
@@ -92,11 +96,23 @@ def busy_ports(instances: list[int]) -> list[str]:
     return busy
 
 
+def spaced_home(k: int) -> tuple[float, float, float]:
+    """The home of the k-th vehicle of a launch: :data:`SPACING_M` · k north of the default."""
+    import math
+
+    from sitl.plant import DEFAULT_HOME
+    from sitl.sensors import EARTH_RADIUS_M          # the plant's own spherical earth
+    lat, lon, alt = DEFAULT_HOME
+    return lat + math.degrees(SPACING_M * k / EARTH_RADIUS_M), lon, alt
+
+
 def vehicle_commands(args: argparse.Namespace, instance: int, run_dir: Path,
-                     label: str = "") -> list[Child]:
+                     label: str = "", index: int = 0) -> list[Child]:
     py = sys.executable
     plant = [py, "-m", "sitl", "--instance", str(instance), "--seed", str(args.seed + instance),
              "--run-dir", str(run_dir)]
+    if index:
+        plant += ["--home", *(repr(v) for v in spaced_home(index))]
     if args.vehicle:
         plant += ["--vehicle", args.vehicle]
     if args.variant:
@@ -227,7 +243,8 @@ def _cmd_up(args: argparse.Namespace) -> int:
             run_dir.mkdir(parents=True, exist_ok=True)
             run_dirs[i] = run_dir
             for child in vehicle_commands(args, i, run_dir,
-                                          str(i + 1) if len(instances) > 1 else ""):
+                                          str(i + 1) if len(instances) > 1 else "",
+                                          index=i - instances[0]):
                 child.start(env)
                 children.append(child)
         print(f"starting {len(instances)} vehicle(s); logs in {run_root}", flush=True)

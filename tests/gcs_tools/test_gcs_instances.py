@@ -50,6 +50,25 @@ def test_each_api_port_is_its_own_vehicle(fleet):
         assert heartbeats(f"udpin:127.0.0.1:{14540 + k}", 1.5) == {(k + 1, 1)}
 
 
+def test_spaced_3_m_apart_north_as_px4_sitl(fleet):
+    """PX4's multi-vehicle SITL spawns vehicle N 3·N m along its world's y (north): the
+    homes (HOME_POSITION, the truth estimate's NED origin) are 3 m apart north."""
+    homes = {}
+    for k in range(3):
+        with Link(f"udpin:127.0.0.1:{14540 + k}", heartbeat=False) as link:
+            end = link.clock() + 10.0
+            while k not in homes and link.clock() < end:
+                for m in link.recv(0.1):
+                    if m.get_type() == "HOME_POSITION":
+                        homes[k] = (m.latitude * 1e-7, m.longitude * 1e-7)
+    assert set(homes) == {0, 1, 2}
+    for k in (1, 2):
+        dn = np.radians(homes[k][0] - homes[0][0]) * 6371000.0
+        # degE7 is 1.1 cm of latitude: 0.02 m covers the rounding of both homes
+        assert abs(dn - 3.0 * k) < 0.02, (k, dn)
+        assert homes[k][1] == homes[0][1]
+
+
 def test_all_three_on_the_ground_station_port(fleet):
     try:
         seen = heartbeats("udpin:127.0.0.1:14550", 2.5)
