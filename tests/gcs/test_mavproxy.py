@@ -1,5 +1,7 @@
 """MAVProxy, headless, against ``quadsitl up --lockstep``: connects, fetches every parameter,
-lists the waypoints a pymavlink ground station uploaded."""
+lists the waypoints a pymavlink ground station uploaded, and flies with the commands the
+README gives (MAVProxy's own ``mode`` sends nothing to a PX4-identified vehicle):
+``long DO_SET_MODE 1 4 2`` (Takeoff) then ``arm throttle`` climbs."""
 
 from __future__ import annotations
 
@@ -44,7 +46,9 @@ def test_mavproxy_connects_fetches_parameters_and_lists_waypoints(tmp_path):
         # udpout to the autopilot's ground-station port: it answers whoever sends to it
         out = run_mavproxy(cmd + [f"--master=udpout:127.0.0.1:{sim.gcs_local}",
                                   "--source-system=250"], work, sim,
-                           [("Received", "wp list"), ("Saved 7 waypoints", None)], 45.0)
+                           [("Received", "wp list"), ("Saved 7 waypoints", "long DO_SET_MODE 1 4 2"),
+                            ("DO_SET_MODE: ACCEPTED", "arm throttle"),
+                            ("COMPONENT_ARM_DISARM: ACCEPTED", None)], 60.0)
         assert f"online system {sim.sysid}" in out, out
         got = re.search(r"Received (\d+) parameters", out)
         assert got and int(got.group(1)) == count, out
@@ -53,6 +57,13 @@ def test_mavproxy_connects_fetches_parameters_and_lists_waypoints(tmp_path):
         assert saved and saved[0].read_text().startswith("QGC WPL 110")
         assert len(saved[0].read_text().splitlines()) == 1 + 7
         assert "fence breach" not in out
+        assert "Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED" in out, out
+        # Takeoff was selected disarmed; arming climbed (MIS_TAKEOFF_ALT, 2.5 m by default;
+        # 0.3 m below it is well into the climb, whatever the hold's settling)
+        g = sim.gcs()
+        up = g.wait(lambda m: m.relative_alt > 2200, 30.0, "GLOBAL_POSITION_INT")
+        assert up is not None, sim.logs()
+        g.close()
 
 
 def run_mavproxy(argv, cwd, sim, script, timeout: float) -> str:

@@ -81,6 +81,7 @@ class FakeVehicle:
         self.lists = {0: [], 1: [], 2: []}
         self.upload = None            # (mission_type, count, items so far)
         self.received = Counter()     # message type -> count (what the GCS sent us)
+        self.arrivals = []            # (monotonic time, message type), in order
         self.sent = Counter()
         self.drop = Counter(drop or {})   # message type -> how many of ours to drop
         self.params = dict(DEFAULT_PARAMS if params is None else params)
@@ -138,6 +139,7 @@ class FakeVehicle:
                 continue
             for m in msgs:
                 self.received[m.get_type()] += 1
+                self.arrivals.append((time.monotonic(), m.get_type()))
                 self._handle(m)
 
     # --- services ---------------------------------------------------------------------

@@ -175,3 +175,20 @@ def test_fly_with_a_bad_mission_sends_nothing(port, tmp_path, capsys):
         assert run("fly", str(bad), *conn(port)) == 2
         assert sum(v.received.values()) == 0
     assert "bad.waypoints: line 3: expected 12" in capsys.readouterr().err
+
+
+def test_fly_heartbeats_before_anything_else(port, capsys):
+    """Issue 19: fly's first heartbeat left about 1 s after it had armed, so the vehicle
+    saw a command from no ground station.  Now the heartbeat is first, at once."""
+    import time
+    with FakeVehicle(port) as v:
+        t0 = time.monotonic()
+        # the fake vehicle never reports a position: fly gives up waiting (exit 2)
+        assert run("fly", "--hover", "1", "--connect", f"udpin:127.0.0.1:{port}",
+                   "--wait", "1") == 2
+        assert v.arrivals, "fly sent nothing"
+        t_first, first = v.arrivals[0]
+    assert first == "HEARTBEAT", v.arrivals[:3]
+    # connect returns at the fake's first heartbeat (sent every 0.2 s): 0.5 s is that
+    # period, the 50 ms receive turns and a loaded machine's scheduling, well below 1 s
+    assert t_first - t0 < 0.5
