@@ -253,13 +253,14 @@ class GcsFace:
     _readiness_sent = None
 
     def _send_readiness_change(self) -> None:
-        """SYS_STATUS, HEARTBEAT and HOME_POSITION at once when the readiness changes
-        (estimate usable, arming would pass): see VehicleView.readiness."""
+        """SYS_STATUS and HOME_POSITION at once when the readiness changes (estimate
+        usable, arming would pass): see VehicleView.readiness.  The heartbeat keeps its
+        1 Hz (its system_status follows within a period)."""
         now = self.view.readiness()
         if now == self._readiness_sent:
             return
         self._readiness_sent = now
-        for msg in (self.view.sys_status(), self.view.heartbeat(), self.view.home_position()):
+        for msg in (self.view.sys_status(), self.view.home_position()):
             if msg is not None:
                 self.broadcast(msg)
 

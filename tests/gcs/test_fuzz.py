@@ -18,6 +18,7 @@ from .sim import Sim
 
 M = mavlink
 INSTANCE = 8
+HOLD_CUSTOM_MODE = 4 << 16 | 3 << 24        # PX4 AUTO.LOITER (main 4, sub-mode 3)
 N_RANDOM = 100_000
 N_FRAMES = 100_000
 RATE_PER_S = 40_000          # both kinds to both targets, paced so the receivers do the work
@@ -68,6 +69,10 @@ def test_fuzzed_ports_keep_the_vehicle_flying_and_answering(tmp_path):
                          math.nan).result == M.MAV_RESULT_ACCEPTED
         hover = g.wait(lambda p: abs(p.relative_alt - 3000) < 150, 60.0, "GLOBAL_POSITION_INT")
         assert hover is not None, sim.logs()
+        # the takeoff's end (Takeoff -> Hold) sends a heartbeat at once: before the fuzz, so
+        # the heartbeat intervals measured after it are the 1 Hz stream's alone
+        assert g.wait(lambda m: m.custom_mode == HOLD_CUSTOM_MODE, 60.0, "HEARTBEAT"), \
+            sim.logs()
 
         targets = [("127.0.0.1", sim.api_local), ("127.0.0.1", sim.hil_port)]
         hil_ap = sim.autopilot_hil_port()
