@@ -149,9 +149,9 @@ class VehicleView:
     def readiness(self) -> tuple[bool, bool]:
         """(estimate usable, arming would pass): what the readiness bits and the heartbeat's
         system_status say.  The face sends SYS_STATUS and HOME_POSITION at once when it
-        changes (the heartbeat keeps its 1 Hz), so MAVSDK's ``health.is_armable`` / ``is_global_position_ok`` /
-        ``is_home_position_ok`` flip within one of its slow ticks of the Commander's checks,
-        not a 1 Hz stream period later."""
+        changes (the heartbeat keeps its 1 Hz), so MAVSDK's ``health.is_armable``,
+        ``is_global_position_ok`` and ``is_home_position_ok`` flip within one of its slow
+        ticks of the Commander's checks, not a 1 Hz stream period later."""
         return self.ready(), self.armable()
 
     def failsafe(self) -> bool:

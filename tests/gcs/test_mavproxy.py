@@ -46,7 +46,8 @@ def test_mavproxy_connects_fetches_parameters_and_lists_waypoints(tmp_path):
         # udpout to the autopilot's ground-station port: it answers whoever sends to it
         out = run_mavproxy(cmd + [f"--master=udpout:127.0.0.1:{sim.gcs_local}",
                                   "--source-system=250"], work, sim,
-                           [("Received", "wp list"), ("Saved 7 waypoints", "long DO_SET_MODE 1 4 2"),
+                           [("Received", "wp list"),
+                            ("Saved 7 waypoints", "long DO_SET_MODE 1 4 2"),
                             ("DO_SET_MODE: ACCEPTED", "arm throttle"),
                             ("COMPONENT_ARM_DISARM: ACCEPTED", None)], 60.0)
         assert f"online system {sim.sysid}" in out, out
