@@ -29,7 +29,8 @@ from collections import deque
 
 import numpy as np
 
-from .failsafe import Action, FailsafeInputs, FailsafeMonitor
+from .datalink import DatalinkWatch
+from .failsafe import Action, FailsafeInputs, FailsafeMonitor, nav_action
 from .flight import (HoldStep, LandStep, OffboardStep, OffboardTarget, OperatorStep, Phase,
                      Sticks, FollowStep)
 from .flight_params import ParamView
@@ -67,9 +68,9 @@ class Commander:
         self.runner = MissionRunner(self.missions, lambda: self.home, self.announce, self.param)
         self.failsafes = FailsafeMonitor(self.param)
         self.failsafe_action = Action.NONE     # the active failsafe's (until the pilot acts)
-        self.gcs_seen = False
-        self.gcs_last_s: float | None = None
-        self.gcs_lost = False
+        self.datalink = DatalinkWatch()      # the GCS heartbeat link (PX4's dataLinkCheck)
+        self._takeoff_alt_m: float | None = None   # TAKEOFF mode chosen disarmed: its altitude
+        self._ground_armed_since: float | None = None   # COM_DISARM_PRFLT's timer
         self.fence_enabled = True
         self._fence: Geofence | None = None
         self._fence_key = None
@@ -133,6 +134,14 @@ class Commander:
 
     # the modes this Commander can enter (the MAVLink face's AVAILABLE_MODES)
     supported_modes = tuple(FlightMode)
+
+    @property
+    def gcs_seen(self) -> bool:
+        return self.datalink.seen
+
+    @property
+    def gcs_lost(self) -> bool:
+        return self.datalink.lost
 
     @property
     def failsafe(self) -> bool:
@@ -256,6 +265,7 @@ class Commander:
         self.flight.arm(self.state)
         self.failsafe_action = Action.NONE
         self.announce(SEV_INFO, "Armed")
+        self._datalink_on_arm()
         # arming in a mode that flies from the ground starts it (PX4: mission on arm)
         if self.mode is FlightMode.MISSION:
             self._start_mission_program()
@@ -263,6 +273,11 @@ class Commander:
             self.flight.run([OperatorStep(self.mode is FlightMode.POSITION)], self.mode.value)
         elif self.mode is FlightMode.OFFBOARD and self._offboard_fresh():
             self.flight.run([OffboardStep()], "offboard")
+        elif self.mode is FlightMode.TAKEOFF:
+            # PX4: arming in Takeoff mode takes off (the mode was chosen while disarmed)
+            self.flight.takeoff(self.state, self._takeoff_alt_m
+                                if self._takeoff_alt_m is not None
+                                else self.param("MIS_TAKEOFF_ALT"))
         return ACCEPTED
 
     def disarm(self, force: bool = False) -> Outcome:
@@ -272,6 +287,7 @@ class Commander:
             return self.refuse("Disarm denied: vehicle in the air (use force)")
         self.flight.disarm()
         self.ap.controller.reset()
+        self.failsafe_action = Action.NONE      # on the ground: no failsafe left acting
         self.announce(SEV_INFO, "Disarmed")
         return ACCEPTED
 
@@ -282,11 +298,15 @@ class Commander:
             return self.refuse(f"Takeoff denied: altitude {alt_m!r} m outside [0.5, 500]")
         if self.armed and not self.on_ground():
             return self.refuse("Takeoff denied: already flying")
-        if not self.armed:
-            out = self.arm()
-            if not out.ok:
-                return out
         alt = self.param("MIS_TAKEOFF_ALT") if alt_m is None else alt_m
+        if not self.armed:
+            # PX4: NAV_TAKEOFF (or the Takeoff mode) does not arm; it selects Takeoff and
+            # the vehicle climbs when it is armed
+            self._user()
+            self._takeoff_alt_m = alt
+            self.set_mode_name(FlightMode.TAKEOFF)
+            self.announce(SEV_INFO, f"Takeoff to {alt:g} m when armed")
+            return ACCEPTED
         self._user()
         self.flight.takeoff(self.state, alt)
         self.set_mode_name(FlightMode.TAKEOFF)
@@ -457,16 +477,39 @@ class Commander:
         self.set_mode_name(FlightMode.HOLD)
         return ACCEPTED
 
-    def gcs_link(self, seen: bool, lost: bool = False) -> None:
+    def gcs_link(self, seen: bool, lost: bool = False, keepalive: bool = False) -> None:
         """The MAVLink face reports the ground-station link: ``seen=True`` on every GCS
-        heartbeat (the commander times COM_DL_LOSS_T on the plant's clock), ``lost=True``
-        when the face has itself judged the link lost."""
-        if seen:
-            self.gcs_seen = True
-            self.gcs_last_s = self.now()
-            self.gcs_lost = False
-        if lost:
-            self.gcs_lost = True
+        heartbeat (the commander times COM_DL_LOSS_T on the plant's clock; only a
+        heartbeat regains a lost link), ``keepalive=True`` with it while the face still
+        hears the link on the wall clock, ``lost=True`` when the face has itself judged
+        the link lost."""
+        dl = self.datalink
+        if seen and keepalive:
+            dl.keepalive(self.now())
+        elif seen and dl.heartbeat(self.now()):
+            self.announce(SEV_INFO, "Ground station link regained")
+        if lost and dl.report_lost():
+            self._datalink_lost_announce()
+
+    def _datalink_lost_announce(self) -> None:
+        # the failsafe (in the air) announces its action; on the ground only the state
+        if not (self.armed and self.in_air):
+            self.announce(SEV_WARNING, "Ground station link lost (on the ground: no action)")
+
+    def _datalink_on_arm(self) -> None:
+        """Arming is allowed without a ground station, and says so.  A link that was lost
+        on the ground is forgotten: this flight's datalink failsafe watches only a ground
+        station heard from now on (a GCS that came and went before is not a loss)."""
+        dl = self.datalink
+        if dl.seen and not dl.lost:
+            return
+        if dl.lost:
+            dl.forget()
+        act = nav_action(self.param("NAV_DLL_ACT"))
+        self.announce(SEV_WARNING if act is not Action.NONE else SEV_INFO,
+                      "Armed without a ground station link: the datalink failsafe "
+                      f"(NAV_DLL_ACT {act.name.lower()}) watches a ground station from its "
+                      "first heartbeat")
 
     def fence_enable(self, enabled: bool) -> Outcome:
         """MAV_CMD_DO_FENCE_ENABLE."""
@@ -549,6 +592,24 @@ class Commander:
             self.ap.controller.reset()
             self.announce(SEV_CRITICAL, "Flight terminated: motors off")
 
+    def _disarm_preflight(self, t: float) -> None:
+        """COM_DISARM_PRFLT (PX4's meaning): armed on the ground this long without taking
+        off: disarm.  The timer runs while the flight logic is armed and on the ground with
+        nothing to fly (Phase.ARMED); a takeoff, a mission or an operator mode stops it."""
+        if self.flight.phase is not Phase.ARMED:
+            self._ground_armed_since = None
+            return
+        if self._ground_armed_since is None:
+            self._ground_armed_since = t
+            return
+        limit = self.param("COM_DISARM_PRFLT")
+        if limit > 0 and t - self._ground_armed_since >= limit:
+            self.flight.disarm()
+            self.ap.controller.reset()
+            self._ground_armed_since = None
+            self.announce(SEV_INFO, f"Disarmed: no takeoff within {limit:g} s of arming "
+                                    "(COM_DISARM_PRFLT)")
+
     # --- per frame ---------------------------------------------------------------------------
     def update(self) -> None:
         """Called after every control step: events of the flight logic, failsafes."""
@@ -564,6 +625,8 @@ class Commander:
                 self.announce(SEV_INFO, "Landed")
             elif name == "auto_disarmed":
                 self.ap.controller.reset()
+                if self.failsafe_action is not Action.TERMINATE:
+                    self.failsafe_action = Action.NONE   # landed: HEARTBEAT not CRITICAL
                 self.announce(SEV_INFO, "Disarmed (landed)")
                 if self.mode is not FlightMode.MISSION:
                     self.set_mode_name(FlightMode.HOLD)
@@ -582,6 +645,9 @@ class Commander:
         if st is None:
             return
         t = st.t_s
+        if self.datalink.update(t, self.param("COM_DL_LOSS_T")):
+            self._datalink_lost_announce()
+        self._disarm_preflight(t)
         self.fence_breach = self._fence_check(st.p_ned) if self.fence_enabled else None
         sticks, of = fl.sticks, fl.offboard
         ap = self.ap
@@ -589,7 +655,8 @@ class Commander:
             t_s=t, armed=self.armed, in_air=self.in_air,
             operator_mode=self.mode in OPERATOR_MODES,
             offboard_mode=self.mode is FlightMode.OFFBOARD,
-            gcs_seen=self.gcs_seen, gcs_last_s=self.gcs_last_s, gcs_lost=self.gcs_lost,
+            # the datalink's state machine judges the time-out (autopilot.datalink)
+            gcs_seen=self.datalink.seen, gcs_last_s=None, gcs_lost=self.datalink.lost,
             manual_last_s=None if sticks is None else sticks.t_s,
             offboard_last_s=None if of is None else of.t_s,
             battery_fraction=getattr(ap, "battery_fraction", None),
@@ -600,9 +667,10 @@ class Commander:
         for fired in self.failsafes.update(inputs):
             self._apply_failsafe(fired)
         for name in self.failsafes.cleared:
-            if name in ("gcs", "gps", "geofence", "manual"):
-                self.announce(SEV_INFO, {"gcs": "Ground station link regained",
-                                         "gps": "GPS fix regained",
+            # "regained" for the GCS link only on a heartbeat (gcs_link), never because
+            # the failsafe's condition cleared on landing
+            if name in ("gps", "geofence", "manual"):
+                self.announce(SEV_INFO, {"gps": "GPS fix regained",
                                          "geofence": "Back inside the geofence",
                                          "manual": "Manual control regained"}[name])
 

@@ -4,14 +4,19 @@ Both children log into one run directory.  The launcher waits until the
 autopilot reports it is flying the plant (it touches ``ready-<name>`` in
 the run directory), prints how to connect, and then supervises: Ctrl-C or
 SIGTERM stops both children cleanly; if either child dies the other is
-stopped and the user is told which one died and why.
+stopped and the user is told which one died and why.  SIGHUP (the terminal
+closed) stops them like Ctrl-C; a launcher killed outright (SIGKILL) takes
+its children with it (:mod:`gcs_tools.lifeline`: they get SIGTERM).
 
 ``--instances N`` starts N such vehicles, instance ``I+k`` (``I`` from
 ``--instance``, default 0) with system id ``1+I+k`` and PX4 SITL's port
 offsets: plant HIL port 4560+i; the autopilot sends to 127.0.0.1:14550 from
 18570+i (every vehicle on the one QGroundControl port, told apart by system
 id) and to 127.0.0.1:14540+i from 14580+i (one API port per vehicle).  Each
-vehicle logs into ``RUN_DIR/vehicle<id>``; one summary lists them all.  The
+vehicle logs into ``RUN_DIR/vehicle<id>``; one summary lists them all.  As in
+PX4's multi-vehicle SITL (``sitl_multiple_run.sh`` spawns vehicle N at 3·N m
+along its world's y axis, north in Gazebo's ENU), the k-th vehicle of a
+launch starts :data:`SPACING_M` · k metres north of the first one's home.  The
 ports are checked before anything starts, so a second ``quadsitl up`` on the
 same instances fails at once with the port it needs.
 """
@@ -31,6 +36,7 @@ from pathlib import Path
 log = logging.getLogger(__name__)
 
 READY_TIMEOUT_S = 300.0      # first start designs the gain schedule (cached afterwards)
+SPACING_M = 3.0              # between the vehicles of one launch, north (PX4 SITL's 3 m)
 
 
 @dataclass
@@ -50,15 +56,7 @@ class Child:
         return self.proc is not None and self.proc.poll() is None
 
     def stop(self, timeout: float = 10.0) -> None:
-        if self.alive():
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.log_file:
-            self.log_file.close()
+        stop_all([self], timeout)
 
     def last_lines(self, n: int = 5) -> str:
         try:
@@ -98,11 +96,23 @@ def busy_ports(instances: list[int]) -> list[str]:
     return busy
 
 
+def spaced_home(k: int) -> tuple[float, float, float]:
+    """The home of the k-th vehicle of a launch: :data:`SPACING_M` · k north of the default."""
+    import math
+
+    from sitl.plant import DEFAULT_HOME
+    from sitl.sensors import EARTH_RADIUS_M          # the plant's own spherical earth
+    lat, lon, alt = DEFAULT_HOME
+    return lat + math.degrees(SPACING_M * k / EARTH_RADIUS_M), lon, alt
+
+
 def vehicle_commands(args: argparse.Namespace, instance: int, run_dir: Path,
-                     label: str = "") -> list[Child]:
+                     label: str = "", index: int = 0) -> list[Child]:
     py = sys.executable
     plant = [py, "-m", "sitl", "--instance", str(instance), "--seed", str(args.seed + instance),
              "--run-dir", str(run_dir)]
+    if index:
+        plant += ["--home", *(repr(v) for v in spaced_home(index))]
     if args.vehicle:
         plant += ["--vehicle", args.vehicle]
     if args.variant:
@@ -168,6 +178,30 @@ def spin_window_us(lockstep: bool, spin_us: float | None, instances: int,
     return spin_us
 
 
+# Ctrl-C: the children get time to close their logs.  SIGTERM and SIGHUP (a closed
+# terminal, a service manager) promise no process and no bound port after 2 s: a shorter
+# grace, then SIGKILL, which needs no CPU time of a busy machine.
+STOP_GRACE_S = {signal.SIGINT: 10.0, signal.SIGTERM: 1.2, signal.SIGHUP: 1.2}
+
+
+def stop_all(children: list[Child], grace_s: float) -> None:
+    """SIGTERM to every child at once, then SIGKILL to any still running after ``grace_s``."""
+    for c in children:
+        if c.alive():
+            c.proc.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for c in children:
+        if c.proc is not None:
+            try:
+                c.proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.proc.kill()
+                c.proc.wait()
+        if c.log_file:
+            c.log_file.close()
+            c.log_file = None
+
+
 def _cmd_up(args: argparse.Namespace) -> int:
     from gcs_tools.cli import UserError
     if args.instances < 1:
@@ -188,7 +222,8 @@ def _cmd_up(args: argparse.Namespace) -> int:
                         "--instance N picks other ports)")
     run_root = Path(args.run_dir) if args.run_dir else \
         Path("runs") / time.strftime("up-%Y%m%d-%H%M%S")
-    env = dict(os.environ)
+    from .lifeline import child_env
+    env = child_env(os.environ)          # the children die with this process
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     repo_root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = repo_root + os.pathsep + env.get("PYTHONPATH", "")
@@ -200,6 +235,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGHUP, on_signal)      # the terminal closed: as Ctrl-C
     run_dirs = {}
     try:
         for i in instances:
@@ -207,7 +243,8 @@ def _cmd_up(args: argparse.Namespace) -> int:
             run_dir.mkdir(parents=True, exist_ok=True)
             run_dirs[i] = run_dir
             for child in vehicle_commands(args, i, run_dir,
-                                          str(i + 1) if len(instances) > 1 else ""):
+                                          str(i + 1) if len(instances) > 1 else "",
+                                          index=i - instances[0]):
                 child.start(env)
                 children.append(child)
         print(f"starting {len(instances)} vehicle(s); logs in {run_root}", flush=True)
@@ -247,8 +284,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
         print("stopping", flush=True)
         return 0
     finally:
-        for c in reversed(children):
-            c.stop()
+        stop_all(list(reversed(children)), STOP_GRACE_S.get(stopping["signal"], 10.0))
 
 
 def register(sub) -> None:
