@@ -165,6 +165,7 @@ class VehicleState:
         self.alt_m = math.nan                   # AMSL
         self.relative_alt_m = math.nan          # above home
         self.home_ned_m: tuple = nan3           # HOME_POSITION x, y, z
+        self.home_alt_m = math.nan              # HOME_POSITION altitude, AMSL
         self.battery_remaining = math.nan       # fraction 0..1
         self.mission_current: int | None = None
         self.mission_reached: list[int] = []    # MISSION_ITEM_REACHED seqs, in order
@@ -211,6 +212,7 @@ class VehicleState:
             self.alt_m, self.relative_alt_m = m.alt * 1e-3, m.relative_alt * 1e-3
         elif kind == "HOME_POSITION":
             self.home_ned_m = (m.x, m.y, m.z)
+            self.home_alt_m = m.altitude * 1e-3
         elif kind == "SYS_STATUS" and m.battery_remaining >= 0:
             self.battery_remaining = m.battery_remaining / 100.0
         elif kind == "MISSION_CURRENT":
@@ -559,9 +561,20 @@ class SitlVehicle:
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
 
     def takeoff(self, alt_m: float) -> None:
-        """MAV_CMD_NAV_TAKEOFF to ``alt_m`` above home (the vehicle must be armed)."""
+        """MAV_CMD_NAV_TAKEOFF to ``alt_m`` above home (arm first, as on PX4).
+
+        NAV_TAKEOFF's param7 is an altitude above mean sea level (PX4, MAVSDK): home's
+        altitude from HOME_POSITION is added.
+        """
+        self._need_home()
         self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
-                     float(alt_m))
+                     self.state.home_alt_m + float(alt_m))
+
+    def _need_home(self) -> None:
+        if math.isnan(self.state.home_alt_m):
+            self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+            self.wait_until(lambda s: not math.isnan(s.home_alt_m), sim_s=5.0,
+                            what="HOME_POSITION after MAV_CMD_REQUEST_MESSAGE")
 
     def set_mode(self, name: str) -> None:
         """A PX4 mode by QGroundControl's name: 'hold', 'position', 'mission', 'land', ..."""
@@ -647,10 +660,7 @@ class SitlVehicle:
     # --- where it is ----------------------------------------------------------------------------
     def distance_from_home_m(self, *, vertical: bool = False) -> float:
         """Horizontal (or 3-D with ``vertical=True``) distance of the estimate from home."""
-        if math.isnan(self.state.home_ned_m[0]):
-            self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
-            self.wait_until(lambda s: not math.isnan(s.home_ned_m[0]), sim_s=5.0,
-                            what="HOME_POSITION after MAV_CMD_REQUEST_MESSAGE")
+        self._need_home()
         if math.isnan(self.state.position_ned_m[0]):
             self.wait_until(lambda s: not math.isnan(s.position_ned_m[0]), sim_s=5.0,
                             what="a LOCAL_POSITION_NED")
