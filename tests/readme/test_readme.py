@@ -121,9 +121,15 @@ class Background:
         return self.proc.returncode
 
     def kill(self) -> None:
+        """End it whatever it is doing: SIGINT first, since a ``quadsitl up`` killed
+        outright may leave its plant and autopilot running."""
         if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(30.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
         self.out.close()
 
 
@@ -269,19 +275,23 @@ def check_mavproxy(s: Session, block: Block) -> None:
     vehicle = s.need_vehicle()
     argv = block.text.strip()
     assert argv.startswith("mavproxy.py "), argv
-    work = s.cwd
-    mav = Background(["bash", "-c", "exec " + argv], work, s.cwd.parent / "mavproxy.out",
+    mav = Background(["bash", "-c", "exec " + argv], s.cwd, s.cwd.parent / "mavproxy.out",
                      stdin=subprocess.PIPE)
     try:
         mav.wait_for("online system 1", 60.0)
-        # MAVProxy identifies the PX4 layout and names the mode
-        mav.wait_for("LOITER", 30.0)
-        mav.proc.stdin.write("exit\n")       # how a user leaves it
+        mav.wait_for("Mode LOITER", 30.0)          # it reads PX4's mode layout
+        mav.wait_for("Received ", 60.0)            # ... and fetched the parameters
+        mav.proc.stdin.write("param show MIS_TAKEOFF_ALT\n")
         mav.proc.stdin.flush()
+        mav.wait_for("MIS_TAKEOFF_ALT ", 30.0)
+        mav.proc.stdin.close()                     # Ctrl-D: how the README says to leave
         code = mav.proc.wait(30.0)
     finally:
         mav.kill()
-    assert code == 0, mav.text()
+    # MAVProxy 1.8 ends every normal quit with sys.exit(1), after unloading its modules
+    assert code == 1 and "Unloading module link" in mav.text(), (code, mav.text())
+    assert re.search(r"Received (\d+) parameters", mav.text()), mav.text()
+    assert re.search(r"MIS_TAKEOFF_ALT\s+\d", mav.text()), mav.text()
     assert vehicle.up.proc.poll() is None
 
 
@@ -322,7 +332,8 @@ def gt_fly_hover(s: Session, command: str) -> None:
     vehicle = s.need_vehicle()
     mark = vehicle.mark()
     ok(s.run_sh(command, FLIGHT_TIMEOUT_S))
-    assert_flight(vehicle, mark, "takeoff", "land")
+    # fly ends a flight without a mission as it ends one with: return (which lands)
+    assert_flight(vehicle, mark, "takeoff", "return")
 
 
 def gt_mission_upload(s: Session, command: str) -> None:
@@ -366,7 +377,10 @@ def gt_monitor(s: Session, command: str) -> None:
     s.need_vehicle()
     mon = Background(["bash", "-c", "exec " + command], s.cwd, s.cwd.parent / "monitor.out")
     try:
-        mon.wait_for("LOITER", 60.0)    # a screen with the vehicle's mode on it
+        # a whole screen: the vehicle, its mode and position, the link
+        text = mon.wait_for("above home", 60.0)
+        assert "quadsitl monitor - system 1" in text and re.search(r"^mode\s+hold", text, re.M)
+        assert re.search(r"^link\s+\d", text, re.M), text
     except AssertionError:
         mon.kill()
         raise
@@ -457,7 +471,11 @@ CHECKS = {
 }
 
 # Blocks that fail today for a reason another change fixes (remove the mark with it).
-XFAIL: dict[str, str] = {}
+XFAIL: dict[str, str] = {
+    "ground-tools:quadsitl fly mission.plan":
+        "issue 19 item 2: a .plan ending in RTL (QGroundControl's default) flies, lands, "
+        "then fly exits 2: 'Return denied: not flying'",
+}
 
 
 # ---------------------------------------------------------------- collection
