@@ -529,6 +529,21 @@ def test_every_runnable_block_has_a_check():
     assert not problems, "\n".join(problems)
 
 
+def test_both_mavsdk_packages_install_side_by_side():
+    """The README shows both MAVSDK forms: the native binding (``mavsdk`` 4.x) and the gRPC
+    API (``mavsdk-grpc``, imported as ``mavsdk_grpc``); the test extra installs both, so
+    neither may shadow the other, and the gRPC wheel must carry the server it starts."""
+    import importlib.metadata as md
+    mavsdk = pytest.importorskip("mavsdk")
+    mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
+    from mavsdk.asyncio import Mavsdk  # noqa: F401  (the native form's entry point)
+    assert int(md.version("mavsdk").split(".")[0]) >= 4
+    assert Path(mavsdk.__file__).parent != Path(mavsdk_grpc.__file__).parent
+    assert hasattr(mavsdk_grpc, "System") and not hasattr(mavsdk, "connect")
+    server = Path(mavsdk_grpc.__file__).parent / "bin" / "mavsdk_server"
+    assert server.is_file() and os.access(server, os.X_OK), server
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     busy = [f"{p} ({what})" for p, what in INSTANCE0_PORTS.items() if not port_free(p)]
