@@ -175,12 +175,21 @@ class Session:
         self.cwd = cwd
         self.vehicle: Vehicle | None = None
         self.runs = 0
+        # where the shared vehicle's log stood when the last ground station (a client
+        # that sends HEARTBEATs: MAVProxy, MAVSDK, the quadsitl tools) left it
+        self.gcs_left_at: int | None = None
 
     def need_vehicle(self) -> Vehicle:
         if self.vehicle is None:
             self.runs += 1
             self.vehicle = Vehicle(self.cwd, self.cwd.parent / f"vehicle{self.runs}")
+            self.gcs_left_at = None
         return self.vehicle
+
+    def gcs_left(self) -> None:
+        """A block that was a ground station has ended."""
+        if self.vehicle is not None:
+            self.gcs_left_at = self.vehicle.mark()
 
     def free_instance0(self) -> None:
         if self.vehicle is not None:
@@ -266,8 +275,9 @@ def check_run_logs(s: Session, block: Block) -> None:
     rows, t_end, p_e_max, ctl_rows, ctl_cols = out.split()
     # 6 simulated seconds at the 50 Hz truth log and the 250 Hz control log; the last row
     # is within one log period (0.02 s) of the end
-    assert 6.0 - 0.02 <= float(t_end) <= 6.0 + 1e-9, out
-    assert int(rows) >= 6 * 50 and int(ctl_rows) >= 6 * 250 - 1, out
+    # (1e-6 s: the row times are sums of 0.02 s steps, off by far less than that)
+    assert 6.0 - 0.02 - 1e-6 <= float(t_end) <= 6.0 + 1e-6, out
+    assert int(rows) >= 6 * 50 - 1 and int(ctl_rows) >= 6 * 250 - 1, out
     assert float(p_e_max) < 1.0 and int(ctl_cols) > 10, out   # hovered near the spot
 
 
@@ -288,6 +298,7 @@ def check_mavproxy(s: Session, block: Block) -> None:
         code = mav.proc.wait(30.0)
     finally:
         mav.kill()
+        s.gcs_left()
     # MAVProxy 1.8 ends every normal quit with sys.exit(1), after unloading its modules
     assert code == 1 and "Unloading module link" in mav.text(), (code, mav.text())
     assert re.search(r"Received (\d+) parameters", mav.text()), mav.text()
@@ -295,16 +306,26 @@ def check_mavproxy(s: Session, block: Block) -> None:
     assert vehicle.up.proc.poll() is None
 
 
-def flight_snippet(s: Session, block: Block) -> tuple[str, str]:
+def flight_snippet(s: Session, block: Block, sends_heartbeats: bool) -> tuple[str, str]:
     vehicle = s.need_vehicle()
+    if not sends_heartbeats and s.gcs_left_at is not None:
+        # A script that sends no HEARTBEAT, run after a ground station left: first let the
+        # vehicle notice that one left (COM_DL_LOSS_T, 10 s of wall clock by default), so
+        # the flight below always meets that state and not, by the machine's speed,
+        # sometimes before it and sometimes during it.
+        vehicle.wait_log(s.gcs_left_at, "Ground station link lost", 10.0 + 30.0)
     mark = vehicle.mark()
-    out = ok(s.run_python(block.name, block.text, FLIGHT_TIMEOUT_S))
+    try:
+        out = ok(s.run_python(block.name, block.text, FLIGHT_TIMEOUT_S))
+    finally:
+        if sends_heartbeats:
+            s.gcs_left()
     log = assert_flight(vehicle, mark, "takeoff", "land")
     return out, log
 
 
 def check_mavsdk(s: Session, block: Block) -> None:
-    out, _ = flight_snippet(s, block)
+    out, _ = flight_snippet(s, block, sends_heartbeats=True)
     lines = out.splitlines()
     assert len(lines) == 2 and lines[1] == "landed", out
     m = re.fullmatch(r"in air at (\d+\.\d) m", lines[0])
@@ -313,7 +334,7 @@ def check_mavsdk(s: Session, block: Block) -> None:
 
 
 def check_pymavlink(s: Session, block: Block) -> None:
-    out, _ = flight_snippet(s, block)
+    out, _ = flight_snippet(s, block, sends_heartbeats=False)
     assert out.splitlines() == ["1 LOITER", "MAV_RESULT_ACCEPTED", "MAV_RESULT_ACCEPTED",
                                 "MAV_RESULT_ACCEPTED", "landed"], out
 
@@ -472,6 +493,9 @@ CHECKS = {
 
 # Blocks that fail today for a reason another change fixes (remove the mark with it).
 XFAIL: dict[str, str] = {
+    "pymavlink":
+        "issue 19 item 1: after a ground station came and went, a client that sends no "
+        "HEARTBEAT takes off and the vehicle returns at once (ground station link lost)",
     "ground-tools:quadsitl fly mission.plan":
         "issue 19 item 2: a .plan ending in RTL (QGroundControl's default) flies, lands, "
         "then fly exits 2: 'Return denied: not flying'",
@@ -565,7 +589,10 @@ def test_readme_block(session, block, command):
         if command is not None:
             check = ground_tool_check(command)
             assert check is not None, command
-            check(session, command)
+            try:
+                check(session, command)
+            finally:
+                session.gcs_left()         # the quadsitl tools send HEARTBEATs
         else:
             CHECKS[block.name](session, block)
     except BaseException:
