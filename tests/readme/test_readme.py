@@ -25,8 +25,8 @@ How the blocks run:
   ``quadsitl``, ``mavproxy.py``).
 - Long-running commands (``quadsitl up``, ``monitor``, ``joystick``, ``mavproxy.py``) run
   until they show they started, then get what ends them for a user: Ctrl-C (SIGINT),
-  ``exit`` typed to MAVProxy, Ctrl-C typed on the joystick's terminal; each must then
-  exit with status 0.
+  Ctrl-D (end of input) for MAVProxy, Ctrl-C typed on the joystick's terminal; each
+  must then exit with its normal status (0; MAVProxy 1.8 always quits with 1).
 
 Each check asserts the exit status and what the block is for: printed results
 (COMMAND_ACK names, altitudes), files written, and, for flights, the autopilot's own log
