@@ -149,7 +149,10 @@ class Autopilot:
         # GPS receiver and battery as the plant reports them (failsafes, pre-arm checks)
         self.gps_fix_type: int | None = None      # last HIL_GPS fix_type
         self.gps_t_s: float | None = None         # its time (plant clock)
-        self.battery_fraction: float | None = None    # BATTERY_STATUS battery_remaining / 100
+        # the charge as the battery's fuel gauge reports it: NAMED_VALUE_FLOAT "BAT_SOC" (exact),
+        # else BATTERY_STATUS battery_remaining / 100 (whole percent)
+        self.battery_fraction: float | None = None
+        self._battery_exact = False
         self.commander = Commander(self)
         self.log = ControlLog(cfg.run_dir / "control.npy") if cfg.run_dir else None
 
@@ -188,10 +191,23 @@ class Autopilot:
                 v = m.voltages[0]
                 if 0 < v < 65535:
                     self.v_bus = v * 1e-3
-                if 0 <= m.battery_remaining <= 100:
+                if 0 <= m.battery_remaining <= 100 and not self._battery_exact:
                     self.battery_fraction = m.battery_remaining / 100.0
+            elif kind == "NAMED_VALUE_FLOAT":
+                self._on_named_value(m)
             elif kind == "HIL_SENSOR":
                 self.on_frame(m)
+
+    def _on_named_value(self, m) -> None:
+        name = m.name.rstrip("\x00") if isinstance(m.name, str) else \
+            bytes(m.name).rstrip(b"\x00").decode("ascii", "replace")
+        if name == "BAT_SOC":
+            if math.isfinite(m.value) and 0.0 <= m.value <= 1.0:
+                self.battery_fraction = float(m.value)
+                self._battery_exact = True
+            else:
+                self.rejected += 1
+                log.warning("BAT_SOC %r outside [0, 1]: dropped", m.value)
 
     def on_frame(self, m) -> None:
         t_us = m.time_usec

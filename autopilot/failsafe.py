@@ -7,13 +7,23 @@ fires again only after the condition has cleared (latched), so the pilot can
 take over after the action.  Nothing here reads a clock: time is an input, and
 the tests drive it with a fake one.
 
+The battery levels are judged on the charge as a float (the fuel gauge's
+NAMED_VALUE_FLOAT "BAT_SOC", not BATTERY_STATUS's whole percent) against the
+thresholds as decimals: a parameter stored in single precision reads back as
+0.15000000596 for 0.15, which :func:`decimal_of_float32` undoes, so a charge
+of exactly 0.15 is not "below 15 %".  BAT_EMERGEN_THR has PX4's name, default
+(0.05) and meaning (land immediately).  PX4's COM_LOW_BAT_ACT = 3 returns at
+the critical level; here 3 returns at the low level and lands at the critical
+one (as before), and the emergency level lands even after the pilot took over.
+
 | failsafe | condition | timeout | action |
 | --- | --- | --- | --- |
 | gcs | in the air, a GCS was seen, no heartbeat (or the link reported lost) | COM_DL_LOSS_T | NAV_DLL_ACT |
 | manual | in the air in an operator mode, no MANUAL_CONTROL | COM_RC_LOSS_T | NAV_RCL_ACT |
 | offboard | in Offboard, no setpoint | COM_OF_LOSS_T | Hold |
-| battery_low | fraction below BAT_LOW_THR | - | Return if COM_LOW_BAT_ACT = 3, else warn |
-| battery_critical | fraction below BAT_CRIT_THR | - | Land if COM_LOW_BAT_ACT ≥ 2, else warn |
+| battery_low | charge below BAT_LOW_THR | - | Return if COM_LOW_BAT_ACT = 3, else warn |
+| battery_critical | charge below BAT_CRIT_THR | - | Land if COM_LOW_BAT_ACT ≥ 2, else warn |
+| battery_emergency | charge below BAT_EMERGEN_THR | - | Land at once if COM_LOW_BAT_ACT ≥ 2 (again, if the pilot had taken over), else warn |
 | geofence | in the air, outside the fence | - | GF_ACTION |
 | gps | in the air, GPS fix lost (or no HIL_GPS) | COM_POS_FS_DELAY | land in place without position feedback |
 """
@@ -22,6 +32,8 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+
+import math
 
 from .flight_params import (ACT_HOLD, ACT_LAND, ACT_RETURN, ACT_TERMINATE, GF_HOLD, GF_LAND,
                             GF_RETURN, GF_TERMINATE, GF_WARN)
@@ -48,6 +60,23 @@ def fence_action(code: int) -> Action:
     """GF_ACTION encoding → Action."""
     return {GF_WARN: Action.WARN, GF_HOLD: Action.HOLD, GF_RETURN: Action.RETURN,
             GF_TERMINATE: Action.TERMINATE, GF_LAND: Action.LAND}.get(int(code), Action.NONE)
+
+
+def decimal_of_float32(x: float) -> float:
+    """The shortest decimal that rounds to the same float32 as ``x`` (0.15000000596 → 0.15).
+
+    Parameters travel as float32 (PARAM_VALUE); a threshold read back from one is the
+    float32 nearest the decimal the user wrote, up to 6e-9 away from it.  A value that is
+    not a float32 (a float64 override) comes back unchanged.
+    """
+    import numpy as np
+    x = float(x)
+    if not math.isfinite(x):
+        return x
+    f = np.float32(x)
+    if float(f) != x:
+        return x
+    return float(np.format_float_positional(f, unique=True, trim="-"))
 
 
 @dataclass
@@ -107,7 +136,7 @@ class FailsafeMonitor:
         self.param = param
         self.latches = {name: _Latch() for name in
                         ("gcs", "manual", "offboard", "battery_low", "battery_critical",
-                         "geofence", "gps")}
+                         "battery_emergency", "geofence", "gps")}
         self.cleared: list[str] = []       # failsafes whose condition has just cleared
 
     def active(self, name: str) -> bool:
@@ -146,21 +175,31 @@ class FailsafeMonitor:
         if self.latches["offboard"].step(of_lost, t, 0.0):
             out.append(Fired("offboard", Action.HOLD, "Failsafe: offboard setpoints lost: hold"))
 
-        # battery
+        # battery: the charge as a float against the thresholds as decimals
         frac = x.battery_fraction
         watch = x.armed and frac is not None
-        crit = watch and frac < p("BAT_CRIT_THR")
-        low = watch and frac < p("BAT_LOW_THR")
-        if self.latches["battery_critical"].step(crit, t, 0.0):
-            act_code = int(p("COM_LOW_BAT_ACT"))
+        thr = (lambda n: decimal_of_float32(p(n))) if watch else None
+        emerg = watch and frac < thr("BAT_EMERGEN_THR")
+        crit = watch and frac < thr("BAT_CRIT_THR")
+        low = watch and frac < thr("BAT_LOW_THR")
+        # each level's latch steps every frame (a drop past two levels at once fires the
+        # more severe one; the other is then already latched and stays quiet)
+        f_emerg = self.latches["battery_emergency"].step(emerg, t, 0.0)
+        f_crit = self.latches["battery_critical"].step(crit, t, 0.0)
+        f_low = self.latches["battery_low"].step(low, t, 0.0)
+        act_code = int(p("COM_LOW_BAT_ACT")) if (f_emerg or f_crit or f_low) else 0
+        if f_emerg:
+            act = Action.LAND if (act_code >= 2 and fly) else Action.WARN
+            out.append(Fired("battery_emergency", act,
+                             f"Failsafe: battery emergency ({frac:.2%}): {act.name.lower()}"))
+        elif f_crit:
             act = Action.LAND if (act_code >= 2 and fly) else Action.WARN
             out.append(Fired("battery_critical", act,
-                             f"Failsafe: battery critical ({frac:.0%}): {act.name.lower()}"))
-        elif self.latches["battery_low"].step(low, t, 0.0):
-            act_code = int(p("COM_LOW_BAT_ACT"))
+                             f"Failsafe: battery critical ({frac:.2%}): {act.name.lower()}"))
+        elif f_low:
             act = Action.RETURN if (act_code == 3 and fly) else Action.WARN
             out.append(Fired("battery_low", act,
-                             f"Failsafe: battery low ({frac:.0%}): {act.name.lower()}"))
+                             f"Failsafe: battery low ({frac:.2%}): {act.name.lower()}"))
 
         # geofence
         if self.latches["geofence"].step(fly and x.fence_breach is not None, t, 0.0):

@@ -91,8 +91,11 @@ FLIGHT_PARAMS = (
                 "Hold"),
     FlightParam("BAT_LOW_THR", 0.15, 0.12, 0.5, "-", "battery fraction: low"),
     FlightParam("BAT_CRIT_THR", 0.07, 0.05, 0.5, "-", "battery fraction: critical"),
+    FlightParam("BAT_EMERGEN_THR", 0.05, 0.03, 0.5, "-", "battery fraction: emergency, land "
+                "immediately (PX4's name, default and meaning)"),
     FlightParam("COM_LOW_BAT_ACT", 3, 0, 3, "-", "battery action: 0 warn, 2 land at "
-                "critical, 3 return at low and land at critical (PX4 default 0)",
+                "critical, 3 return at low and land at critical; 2 and 3 land at emergency "
+                "(PX4 default 0; PX4's 3 returns at critical)",
                 integer=True),
     FlightParam("GF_ACTION", GF_HOLD, 0, 5, "-", "geofence breach action: 0 none, 1 warn, "
                 "2 hold, 3 return, 4 terminate, 5 land", integer=True),

@@ -3,7 +3,8 @@
 Per frame the plant sends one datagram holding RAW_RPM × 4 (the rotor speed
 sensor), ESC_TELEMETRY_1_TO_4 (the ESCs' exact rotor speeds, voltages and
 currents), ODOMETRY (full-precision truth), HIL_GPS when due, HIL_STATE_QUATERNION (50 Hz),
-BATTERY_STATUS (10 Hz), HEARTBEAT (1 Hz) and, last, HIL_SENSOR, which
+BATTERY_STATUS with NAMED_VALUE_FLOAT "BAT_SOC" (10 Hz, see
+:func:`soc_float32_up`), HEARTBEAT (1 Hz) and, last, HIL_SENSOR, which
 closes the frame.  The autopilot answers with HIL_ACTUATOR_CONTROLS whose
 ``time_usec`` is the frame's.
 
@@ -153,6 +154,7 @@ class PlantServer:
             out.append(self._state_quaternion(t_us))
         if frame.battery_due:
             out.append(self._battery_status())
+            out.append(self._battery_soc(t_us))
         if plant.frame_index % self._heartbeat_every == 0:
             out.append(enc["HEARTBEAT"](mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID,
                                         0, 0, mavlink.MAV_STATE_ACTIVE))
@@ -194,6 +196,14 @@ class PlantServer:
         return self._enc["BATTERY_STATUS"](
             0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
             int(round(current * 100)), max(used_mAh, 0), -1, int(round(soc * 100)))
+
+    def _battery_soc(self, t_us: int) -> bytes:
+        """NAMED_VALUE_FLOAT "BAT_SOC": the exact state of charge (BATTERY_STATUS carries only
+        whole percent), rounded up to float32 so the reported charge is never below the true
+        one and a failsafe threshold can never be seen crossed early."""
+        soc = soc_float32_up(float(self.plant.x[dyn.X_SOC]))
+        return self.mav.named_value_float_encode(
+            (t_us // 1000) & 0xFFFFFFFF, BAT_SOC_NAME, soc).pack(self.mav)
 
     # --- incoming ------------------------------------------------------------------------
     def _handle(self, msg, addr) -> None:
@@ -451,6 +461,19 @@ class PlantServer:
                 wall0 += behind
             self._apply_and_advance()
         return "stopped"
+
+
+BAT_SOC_NAME = b"BAT_SOC"
+
+
+def soc_float32_up(soc: float) -> float:
+    """The smallest float32 not below ``soc`` (as a float): the value NAMED_VALUE_FLOAT
+    carries without rounding the charge down (float32 spacing near 0.15 is 1.5e-8, about
+    27 us of hover drain)."""
+    f = np.float32(soc)
+    if float(f) < soc:
+        f = np.nextafter(f, np.float32(np.inf))
+    return float(f)
 
 
 def _param_name(raw) -> str:

@@ -26,6 +26,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
+from ..failsafe import decimal_of_float32
 from ..geo import ned_from_global
 from ..vehicle_api import FlightMode
 from .heartbeat import system_status
@@ -189,8 +190,10 @@ class VehicleView:
         if self.ready():
             health |= M.MAV_SYS_STATUS_AHRS | self.CONTROLS
         remaining = self.battery_remaining()
-        crit = float(self.params.get("BAT_CRIT_THR")) * 100 if self.params is not None else 7.0
-        if ap.v_bus >= getattr(cm, "battery_min_v", 0.0) and (remaining < 0 or remaining > crit):
+        frac = getattr(ap, "battery_fraction", None)
+        charge_ok = frac is None or self.params is None or battery_charge_state(
+            frac, self.params.get) < M.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        if ap.v_bus >= getattr(cm, "battery_min_v", 0.0) and charge_ok:
             health |= M.MAV_SYS_STATUS_SENSOR_BATTERY
         if cm.armed or not cm.prearm_failures():
             health |= M.MAV_SYS_STATUS_PREARM_CHECK
@@ -222,14 +225,9 @@ class VehicleView:
             voltages = [_u16(self.ap.v_bus * 1000)] + [UINT16_MAX] * 9
             current, consumed = -1, -1
         state = M.MAV_BATTERY_CHARGE_STATE_UNDEFINED
-        if remaining >= 0 and self.params is not None:
-            frac = remaining / 100.0
-            if frac <= self.params.get("BAT_CRIT_THR"):
-                state = M.MAV_BATTERY_CHARGE_STATE_CRITICAL
-            elif frac <= self.params.get("BAT_LOW_THR"):
-                state = M.MAV_BATTERY_CHARGE_STATE_LOW
-            else:
-                state = M.MAV_BATTERY_CHARGE_STATE_OK
+        frac = getattr(self.ap, "battery_fraction", None)    # the exact charge, as judged
+        if frac is not None and self.params is not None:
+            state = battery_charge_state(frac, self.params.get)
         return self.mav.battery_status_encode(
             0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, voltages, current,
             consumed, -1, remaining, 0, state)
@@ -471,3 +469,15 @@ class TelemetryService:
                     due[mid] = t
                 nxt = min(nxt, t)
         self._next = nxt
+
+
+def battery_charge_state(frac: float, param) -> int:
+    """MAV_BATTERY_CHARGE_STATE of the charge ``frac`` (0..1) on the failsafe's levels:
+    below BAT_EMERGEN_THR emergency, below BAT_CRIT_THR critical, below BAT_LOW_THR low."""
+    if frac < decimal_of_float32(param("BAT_EMERGEN_THR")):
+        return M.MAV_BATTERY_CHARGE_STATE_EMERGENCY
+    if frac < decimal_of_float32(param("BAT_CRIT_THR")):
+        return M.MAV_BATTERY_CHARGE_STATE_CRITICAL
+    if frac < decimal_of_float32(param("BAT_LOW_THR")):
+        return M.MAV_BATTERY_CHARGE_STATE_LOW
+    return M.MAV_BATTERY_CHARGE_STATE_OK

@@ -85,14 +85,15 @@ def test_battery_low_returns_then_critical_lands():
     frac = lambda t: 0.5 - 0.1 * t                                   # noqa: E731
     fired = c.run(monitor(), 5.0, battery_fraction=frac, armed=True, in_air=True)
     names = [(f.name, f.action) for _, f in fired]
-    assert names == [("battery_low", Action.RETURN), ("battery_critical", Action.LAND)]
+    assert names == [("battery_low", Action.RETURN), ("battery_critical", Action.LAND),
+                     ("battery_emergency", Action.LAND)]
     t_low, t_crit = fired[0][0], fired[1][0]
     assert frac(t_low) < 0.15 <= frac(t_low - 0.004)
     assert frac(t_crit) < 0.07 <= frac(t_crit - 0.004)
     c = Clock()                                                      # warn only
     fired = c.run(monitor(COM_LOW_BAT_ACT=0), 5.0, battery_fraction=frac, armed=True,
                   in_air=True)
-    assert [f.action for _, f in fired] == [Action.WARN, Action.WARN]
+    assert [f.action for _, f in fired] == [Action.WARN, Action.WARN, Action.WARN]
 
 
 def test_geofence_action_and_latch():
