@@ -129,6 +129,10 @@ class Autopilot:
         self.plant_addr = (cfg.plant_host, cfg.plant_port + cfg.instance)
         self.controller = LqrController(schedule)
         self.flight = FlightLogic(flight_params)
+        # the land detector's thrust reference: ΣΩ² at the hover trim (V = 0, V_z = 0)
+        i_v = int(np.argmin(np.abs(schedule.speeds)))
+        i_z = int(np.argmin(np.abs(schedule.climbs)))
+        self.flight.hover_omega_sq = float(np.sum(np.asarray(schedule.omega[i_v, i_z]) ** 2))
         self.source = TruthSource() if cfg.estimator == "truth" else EkfSource()
         self.truth = self.source if cfg.estimator == "truth" else TruthSource()
         self.use_truth = cfg.estimator == "truth"
@@ -225,6 +229,9 @@ class Autopilot:
         self.frames += 1
         if isinstance(self.source, EkfSource):
             self.source.on_sensor(m)
+        # the accelerometer's specific force (body FRD, m/s²) for the land detector
+        self.flight.specific_force_b = ((m.xacc, m.yacc, m.zacc) if m.fields_updated & 0x7
+                                        else None)
         if self._rpm_fresh:
             self._rpm_fresh = False
             filtered = self.rotor_filter.value()

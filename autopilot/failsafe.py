@@ -25,7 +25,7 @@ one (as before), and the emergency level lands even after the pilot took over.
 | battery_critical | charge below BAT_CRIT_THR | - | Land if COM_LOW_BAT_ACT ≥ 2, else warn |
 | battery_emergency | charge below BAT_EMERGEN_THR | - | Land at once if COM_LOW_BAT_ACT ≥ 2 (again, if the pilot had taken over), else warn |
 | geofence | in the air, outside the fence | - | GF_ACTION |
-| gps | in the air, GPS fix lost (or no HIL_GPS) | COM_POS_FS_DELAY | land in place without position feedback |
+| gps | armed, GPS fix lost (or no HIL_GPS); stays lost until the fix returns | COM_POS_FS_DELAY | in the air: land in place without position feedback; on the ground: warn |
 """
 
 from __future__ import annotations
@@ -208,11 +208,18 @@ class FailsafeMonitor:
                 out.append(Fired("geofence", act, f"Failsafe: geofence breached "
                                                   f"({x.fence_breach}): {act.name.lower()}"))
 
-        # GPS: fix lost, or the receiver fell silent
-        gps_bad = fly and x.gps_seen and (not x.gps_ok or (x.gps_last_s is not None
-                                                           and t - x.gps_last_s > 1.0))
-        if self.latches["gps"].step(gps_bad, t, p("COM_POS_FS_DELAY") if gps_bad else 0.0):
-            out.append(Fired("gps", Action.LAND_BLIND, "Failsafe: GPS lost: landing in place"))
+        # GPS: fix lost, or the receiver fell silent.  Watched while armed; once lost it
+        # stays lost (landed, disarmed) until the fix really returns, and only then
+        # clears ("GPS fix regained"); on the ground the loss is only announced
+        gps = self.latches["gps"]
+        gps_bad = x.gps_seen and (x.armed or gps.active) and (
+            not x.gps_ok or (x.gps_last_s is not None and t - x.gps_last_s > 1.0))
+        if gps.step(gps_bad, t, p("COM_POS_FS_DELAY") if gps_bad else 0.0):
+            if fly:
+                out.append(Fired("gps", Action.LAND_BLIND,
+                                 "Failsafe: GPS lost: landing in place"))
+            else:
+                out.append(Fired("gps", Action.WARN, "GPS lost"))
 
         self.cleared = [n for n, l in self.latches.items() if before[n] and not l.active]
         return out

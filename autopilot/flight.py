@@ -42,6 +42,7 @@ import numpy as np
 
 from .control import Setpoint, yaw_frame
 from .flight_params import ParamView
+from .land_detector import LandDetector, LandState
 from .trajectory import (G_M_S2, Line, MotionLimits, Path, ProfileError, RefPoint, SpeedCaps,
                          Trajectory, Zone, change_distance, heading_profile, plan_profile,
                          wrap_pi)
@@ -368,7 +369,7 @@ class TakeoffStep(Step):
 
 class LandStep(Step):
     """Descend and land: fast to MPC_LAND_ALT1 above the ground, then MPC_LAND_SPEED;
-    touchdown when the vehicle stops while the reference keeps going down; motors off,
+    touchdown by the land detector (:mod:`autopilot.land_detector`); motors off,
     disarm after COM_DISARM_LAND.  ``blind``: no horizontal position feedback (operator
     mode with level r), for a lost GPS."""
     name = "land"
@@ -385,6 +386,7 @@ class LandStep(Step):
         self._heading = 0.0
         self._since = None
         self._landed_t = None
+        self.detector = LandDetector()
 
     def start(self, fl, state):
         fl.phase = Phase.LAND
@@ -410,6 +412,30 @@ class LandStep(Step):
         self._prof = plan_profile(zones, fl.vertical_limits())
         self._t0 = t
 
+    def _touchdown(self, fl, state, v_ref_down: float) -> bool:
+        """The land detector (autopilot.land_detector): thrust, specific force and v_z,
+        horizontal speed only with GPS; without rotor speeds, hover thrust or an
+        accelerometer, the old rule (stopped while the reference goes on down)."""
+        t = state.t_s
+        omega_sq = float(np.sum(np.asarray(state.omega_rad_s) ** 2))
+        if fl.hover_omega_sq and omega_sq > 0.0 and fl.specific_force_b is not None:
+            v = state.v_ned
+            st = self.detector.update(
+                t, descending=v_ref_down > 0.0, thrust_ratio=omega_sq / fl.hover_omega_sq,
+                specific_force_z_b=float(fl.specific_force_b[2]), v_z_m_s=float(v[2]),
+                v_xy_m_s=None if self.blind else math.hypot(v[0], v[1]),
+                rate_rad_s=float(np.linalg.norm(state.w_b)))
+            return st is LandState.LANDED
+        speed = float(np.linalg.norm(state.v_ned))
+        z_ref = self._z0 + self._prof.sample(t - self._t0)[0]
+        if z_ref - state.p_ned[2] > fl.params.touchdown_gap_m and \
+                speed < fl.params.touchdown_speed_m_s:
+            if self._since is None:
+                self._since = t
+            return t - self._since >= fl.params.touchdown_time_s
+        self._since = None
+        return False
+
     def update(self, fl, state, dt):
         t = state.t_s
         if self._landed_t is not None:
@@ -431,22 +457,14 @@ class LandStep(Step):
         z_ref = self._z0 + s
         p_ref = np.array([self._xy[0], self._xy[1], z_ref])
         v_ref = np.array([0.0, 0.0, v])
-        # touchdown: the vehicle has stopped although the reference goes on down
-        speed = float(np.linalg.norm(state.v_ned))
-        blocked = z_ref - state.p_ned[2] > fl.params.touchdown_gap_m
-        if blocked and speed < fl.params.touchdown_speed_m_s:
-            if self._since is None:
-                self._since = t
-            elif t - self._since >= fl.params.touchdown_time_s:
-                self._landed_t = t
-                fl.ground_z_ned = float(state.p_ned[2])
-                fl.emit("landed")
-                if self.on_landed:
-                    self.on_landed()
-                fl.motors_off_on_ground()
-                return None
-        else:
-            self._since = None
+        if self._touchdown(fl, state, v):
+            self._landed_t = t
+            fl.ground_z_ned = float(state.p_ned[2])
+            fl.emit("landed")
+            if self.on_landed:
+                self.on_landed()
+            fl.motors_off_on_ground()
+            return None
         if self.blind:
             return fl.operator_setpoint(tilted_frame(self._heading), z_ref, -v, v_z_ref=v)
         return fl.auto_setpoint(RefPoint(p_ref, v_ref, np.array([0.0, 0.0, a]), self._heading,
@@ -676,6 +694,10 @@ class FlightLogic:
         self._wp = None
         self._wp_mode = None
         self.target_alt_m = params.takeoff_alt_m
+        # land detector inputs the app sets: ΣΩ² at hover (None: thrust unknown) and the
+        # last accelerometer reading (body FRD, m/s²; None: not reported)
+        self.hover_omega_sq: float | None = None
+        self.specific_force_b = None
 
     # --- status ----------------------------------------------------------------------------
     @property

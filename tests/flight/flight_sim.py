@@ -78,6 +78,9 @@ class Sim:
         src.w = x[dyn.X_W:dyn.X_W + 3].copy()
         ap.omega = x[dyn.X_OMEGA:dyn.X_OMEGA + 4].copy()
         ap._truth_home = tuple(plant.home)
+        # the accelerometer, as HIL_SENSOR brings it (the land detector's specific force)
+        ap.flight.specific_force_b = (tuple(f.imu.accel_b.tolist())
+                                      if f.imu.fields_updated & 0x7 else None)
         t = plant.time_s
         if f.gps is not None:
             ap.gps_fix_type = 0 if self.gps_off else int(f.gps.fix_type)

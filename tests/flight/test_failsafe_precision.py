@@ -60,3 +60,18 @@ def test_the_plant_rounds_the_reported_charge_up_to_float32():
         up = soc_float32_up(float(soc))
         assert up >= soc and float(np.float32(up)) == up
         assert up - soc <= np.spacing(np.float32(soc))          # at most one float32 step
+
+
+def test_gps_loss_stays_until_the_fix_returns_not_until_touchdown():
+    mon = FailsafeMonitor(ParamView())
+    fired, cleared = [], []
+    for k in range(1000):                     # 4 s: fix lost at 1 s, landed at 2.5 s, back at 3 s
+        t = k * 0.004
+        out = mon.update(FailsafeInputs(t_s=t, armed=True, in_air=t < 2.5, gps_seen=True,
+                                        gps_ok=not (1.0 <= t < 3.0), gps_last_s=t))
+        fired += [(t, f) for f in out]
+        cleared += [(t, n) for n in mon.cleared]
+    (t, f), = fired
+    assert f.action is Action.LAND_BLIND and t == pytest.approx(2.0, abs=0.005)
+    (t, n), = cleared
+    assert n == "gps" and t == pytest.approx(3.0, abs=0.005)
