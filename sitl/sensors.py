@@ -70,6 +70,14 @@ Noise scale, enable, failure (per sensor: ``accel``, ``gyro``, ``mag``,
                  the GPS keeps sending HIL_GPS at its rate with fix_type 0,
                  no satellites and unknown accuracies (lat/lon/alt 0 on the
                  wire, NaN in the SI fields); ``rotor_speed`` returns ``None``.
+GPS position faults (independent of the failure mode, applied before it):
+``set_gps_offset(north_deg, east_deg, up_m)``  a position jump: the reported
+    latitude, longitude and altitude are shifted by these (ArduPilot's
+    SIM_GPS_GLITCH_X/Y/Z); velocity is not (a multipath jump is not a motion);
+``set_gps_drift(north_m_s, east_m_s, t)``  a slow drift: an offset that grows
+    at this rate from ``t`` on (velocity again untouched); a new rate goes on
+    from the offset reached, (0, 0) removes the drift's offset.
+A stuck value and a loss of fix are the ``"stuck"`` and ``"off"`` failures.
 Disabling or failing a sensor never changes the readings of the others, nor the
 sensor's own readings after it recovers: every sensor draws from its own stream
 and draws the same numbers whatever its state.
@@ -430,6 +438,10 @@ class SensorSuite:
         self._truth = deque(maxlen=int(math.ceil(gps.latency_s / dt)) + 4)
         self._warned_buffer = False
         self._lat_per_m = _DEG / EARTH_RADIUS_M
+        self._gps_offset = (0.0, 0.0, 0.0)       # jump: lat deg, lon deg, alt m
+        self._gps_drift = (0.0, 0.0)             # m/s north, east
+        self._gps_drift_base = (0.0, 0.0)        # drift offset (m) reached at _gps_drift_t0
+        self._gps_drift_t0 = 0.0
         self._lon_per_m = _DEG / (EARTH_RADIUS_M * math.cos(math.radians(self.home_lat_deg)))
 
         # Rotor speed.
@@ -460,6 +472,39 @@ class SensorSuite:
             ch.latched = ch.last.copy() if isinstance(ch.last, np.ndarray) else ch.last
         ch.failure = mode
         log.info("sensor %s failure set to %s", sensor, mode)
+
+    def set_gps_offset(self, north_deg: float, east_deg: float, up_m: float) -> None:
+        """A GPS position jump: add these to latitude, longitude (deg) and altitude (m)."""
+        vals = (north_deg, east_deg, up_m)
+        if not all(math.isfinite(v) for v in vals) or abs(north_deg) > 1.0 \
+                or abs(east_deg) > 1.0:
+            raise ValueError(f"GPS offset {vals!r}: must be finite, |lat|, |lon| <= 1 deg")
+        self._gps_offset = tuple(float(v) for v in vals)
+        log.info("GPS offset %.7f deg N, %.7f deg E, %.2f m up", *vals)
+
+    def set_gps_drift(self, north_m_s: float, east_m_s: float, t_s: float) -> None:
+        """A GPS drift: the position offset grows at (north, east) m/s from ``t_s`` on;
+        (0, 0) removes it."""
+        if not all(math.isfinite(v) and abs(v) <= 100.0 for v in (north_m_s, east_m_s)):
+            raise ValueError(f"GPS drift ({north_m_s!r}, {east_m_s!r}) m/s: must be finite, "
+                             f"|rate| <= 100 m/s")
+        if north_m_s == 0.0 and east_m_s == 0.0:
+            self._gps_drift_base = (0.0, 0.0)
+        else:
+            self._gps_drift_base = self.gps_drift_m(t_s)
+        self._gps_drift = (float(north_m_s), float(east_m_s))
+        self._gps_drift_t0 = float(t_s)
+
+    @property
+    def gps_offset(self) -> tuple[float, float, float]:
+        """The GPS jump in force: (lat deg, lon deg, alt m)."""
+        return self._gps_offset
+
+    def gps_drift_m(self, t_s: float) -> tuple[float, float]:
+        """The drift's offset (north, east) m at ``t_s``."""
+        dt = t_s - self._gps_drift_t0
+        return (self._gps_drift_base[0] + self._gps_drift[0] * dt,
+                self._gps_drift_base[1] + self._gps_drift[1] * dt)
 
     def set_enabled(self, sensor: str, enabled: bool) -> None:
         """Report ``sensor`` (True) or leave it out of the messages (False)."""
@@ -637,9 +682,14 @@ class SensorSuite:
         north = pn + kh * wn + s_h * n[0]
         east = pe + kh * we + s_h * n[1]
         down = pd + kv * wd + s_v * n[2]
-        value = (self.home_lat_deg + north * self._lat_per_m,
-                 _wrap_lon(self.home_lon_deg + east * self._lon_per_m),
-                 self.home_alt_m - down,
+        if self._gps_drift != (0.0, 0.0) or self._gps_drift_base != (0.0, 0.0):
+            dn, de = self.gps_drift_m(t)
+            north += dn
+            east += de
+        off_lat, off_lon, off_up = self._gps_offset
+        value = (self.home_lat_deg + north * self._lat_per_m + off_lat,
+                 _wrap_lon(self.home_lon_deg + east * self._lon_per_m + off_lon),
+                 self.home_alt_m - down + off_up,
                  vn + s_vel * n[3], ve + s_vel * n[4], vd + s_vel * n[5])
 
         f = ch.failure

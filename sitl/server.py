@@ -336,9 +336,25 @@ class PlantServer:
                    mavlink.FAILURE_UNIT_SENSOR_GPS: "gps"}
         if unit not in sensors:
             return mavlink.MAV_RESULT_UNSUPPORTED
-        self.plant.sensors.set_failure(sensors[unit], ok_types[kind])
+        if unit == mavlink.FAILURE_UNIT_SENSOR_GPS and kind in (mavlink.FAILURE_TYPE_WRONG,
+                                                               mavlink.FAILURE_TYPE_OK):
+            self._gps_wrong(kind == mavlink.FAILURE_TYPE_WRONG)
+        self.plant.sensors.set_failure(
+            sensors[unit], None if unit == mavlink.FAILURE_UNIT_SENSOR_GPS
+            and kind == mavlink.FAILURE_TYPE_WRONG else ok_types[kind])
         self.plant.log_event(f"{sensors[unit]} failure: {ok_types[kind] or 'cleared'}")
         return mavlink.MAV_RESULT_ACCEPTED
+
+    def _gps_wrong(self, on: bool) -> None:
+        """GPS FAILURE_TYPE_WRONG: a position jump, the SIM_GPS_JUMP_* values if any is set,
+        else GPS_WRONG_JUMP_DEG north (about 111 m); FAILURE_TYPE_OK removes it."""
+        v = self.params.values
+        if on and not (v["SIM_GPS_JUMP_N"] or v["SIM_GPS_JUMP_E"] or v["SIM_GPS_JUMP_U"]):
+            v["SIM_GPS_JUMP_N"] = GPS_WRONG_JUMP_DEG
+        elif not on:
+            v["SIM_GPS_JUMP_N"] = v["SIM_GPS_JUMP_E"] = v["SIM_GPS_JUMP_U"] = 0.0
+        self.plant.sensors.set_gps_offset(v["SIM_GPS_JUMP_N"], v["SIM_GPS_JUMP_E"],
+                                          v["SIM_GPS_JUMP_U"])
 
     def _place(self, msg) -> int:
         """MAV_CMD_USER_1: place the vehicle at (N, E, D) m with E123 (roll, pitch, yaw) deg,
@@ -464,6 +480,7 @@ class PlantServer:
 
 
 BAT_SOC_NAME = b"BAT_SOC"
+GPS_WRONG_JUMP_DEG = 0.001      # FAILURE_TYPE_WRONG's default GPS jump (ArduPilot's glitch test)
 
 
 def soc_float32_up(soc: float) -> float:

@@ -51,6 +51,22 @@ PARAMS = [
     SimParam("SIM_RPM_NOISE", 1.0, 0.0, 100.0, "-", "rotor speed sensor noise scale"),
     SimParam("SIM_BAT_CAP", 5.0, 0.01, 1000.0, "Ah", "battery capacity"),
     SimParam("SIM_BAT_SOC", 1.0, 0.0, 1.0, "-", "battery state of charge (writing sets it now)"),
+    # GPS faults (ArduPilot's SIM_GPS_GLITCH_X/Y/Z are the jump)
+    SimParam("SIM_GPS_JUMP_N", 0.0, -1.0, 1.0, "deg", "GPS position jump: added to the "
+                                                      "reported latitude"),
+    SimParam("SIM_GPS_JUMP_E", 0.0, -1.0, 1.0, "deg", "GPS position jump: added to the "
+                                                      "reported longitude"),
+    SimParam("SIM_GPS_JUMP_U", 0.0, -1000.0, 1000.0, "m", "GPS position jump: added to the "
+                                                          "reported altitude"),
+    SimParam("SIM_GPS_DRIFT_N", 0.0, -10.0, 10.0, "m/s", "GPS drift: the reported position "
+                                                         "moves north at this rate from "
+                                                         "when written; 0 with "
+                                                         "SIM_GPS_DRIFT_E 0 removes it"),
+    SimParam("SIM_GPS_DRIFT_E", 0.0, -10.0, 10.0, "m/s", "GPS drift, east"),
+    SimParam("SIM_GPS_STUCK", 0.0, 0.0, 1.0, "-", "1: the GPS repeats its last fix "
+                                                   "(stuck); 0: clears"),
+    SimParam("SIM_GPS_NOFIX", 0.0, 0.0, 1.0, "-", "1: the GPS loses its fix (HIL_GPS with "
+                                                   "fix_type 0); 0: clears"),
 ] + [
     SimParam(f"SIM_MOT{j}_EFF", 1.0, 0.0, 1.0, "-", f"motor {j} health: scales its applied "
                                                       "voltage; 0 = failed")
@@ -132,5 +148,15 @@ class SimParams:
             plant.model.c = plant.model.c._replace(capacity_Ah=value)
         elif name == "SIM_BAT_SOC":
             plant.set_soc(value)
+        elif name in ("SIM_GPS_JUMP_N", "SIM_GPS_JUMP_E", "SIM_GPS_JUMP_U"):
+            plant.sensors.set_gps_offset(v["SIM_GPS_JUMP_N"], v["SIM_GPS_JUMP_E"],
+                                         v["SIM_GPS_JUMP_U"])
+        elif name in ("SIM_GPS_DRIFT_N", "SIM_GPS_DRIFT_E"):
+            plant.sensors.set_gps_drift(v["SIM_GPS_DRIFT_N"], v["SIM_GPS_DRIFT_E"],
+                                        plant.time_s)
+        elif name in ("SIM_GPS_STUCK", "SIM_GPS_NOFIX"):
+            mode = ("off" if v["SIM_GPS_NOFIX"] >= 0.5 else
+                    "stuck" if v["SIM_GPS_STUCK"] >= 0.5 else None)
+            plant.sensors.set_failure("gps", mode)
         elif name.startswith("SIM_MOT"):
             plant.set_motor_health(int(name[7]) - 1, value)
