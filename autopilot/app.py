@@ -247,6 +247,25 @@ class Autopilot:
         for hook in list(self.frame_hooks):
             hook(self)
 
+    def _follow_resets(self, prev, state, dt: float) -> None:
+        """An EKF position reset (GPS after long rejection) moves the flight logic's
+        setpoints by the jump, so the vehicle stays where it is instead of flying the
+        jump back (a 0.001 deg GPS glitch: 111 m, which flipped it before)."""
+        counts = self.source.est.reset_counts()
+        last = getattr(self, "_reset_counts", None)
+        self._reset_counts = counts
+        if last is None or counts == last or prev is None:
+            return
+        jump = np.asarray(state.p_ned) - np.asarray(prev.p_ned) - np.asarray(prev.v_ned) * dt
+        if counts[0] == last[0]:
+            jump[:2] = 0.0
+        if counts[1] == last[1]:
+            jump[2] = 0.0
+        log.warning("EKF position reset by %s m: setpoints follow", np.round(jump, 2).tolist())
+        self.flight.position_reset(jump, state)
+        self.commander.announce(4, f"EKF position reset ({np.linalg.norm(jump):.1f} m): "
+                                   f"setpoints follow")
+
     def home(self):
         """(lat_deg, lon_deg, alt_msl_m) of the NED origin, once known."""
         if isinstance(self.source, EkfSource):
@@ -264,8 +283,11 @@ class Autopilot:
                             np.asarray(st.q_ned_b), np.asarray(st.w_b), self.omega.copy())
 
     def control_step(self, t_s: float, dt: float) -> np.ndarray:
+        prev = self.state
         state = self.current_state(t_s)
         self.state = state
+        if state is not None and isinstance(self.source, EkfSource):
+            self._follow_resets(prev, state, dt)
         sp = None
         x_sim = None if state is None else state.sim_vector()
         if x_sim is None or not math.isfinite(x_sim.sum()):

@@ -713,6 +713,13 @@ class Estimator:
         self._gps_pending.append((t - p.gps_delay_s, t, lat, lon, alt, vn, ve, vd, sh, sv))
 
     # ------------------------------------------------------------------ outputs
+    def reset_counts(self) -> tuple[int, int]:
+        """(horizontal, vertical) position resets to the GPS after long rejection, so far.
+
+        Added for the flight logic, which moves its setpoints with a reset (as PX4's
+        xy/z_reset_counter); it reads the counters the gate already keeps."""
+        return self._gated.get("gps_reset_h", 0), self._gated.get("gps_reset_d", 0)
+
     def state(self) -> EstimatorState:
         """The current estimate (see :class:`EstimatorState`)."""
         q0, q1, q2, q3 = self._q

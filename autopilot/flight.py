@@ -291,6 +291,7 @@ class HoldStep(Step):
         self._brake = None
         self._turn = None
         self._t_hold = None
+        self._reanchor_until = -math.inf
 
     def start(self, fl, state):
         p0, v0 = fl.start_point(state)
@@ -300,6 +301,21 @@ class HoldStep(Step):
                 self.p_hold = p0.copy()
         fl.ref.valid = True
 
+    REANCHOR_S = 2.0      # after a reset the hold point follows the estimate this long
+
+    def follow_reset(self, fl, d) -> None:
+        """An estimator reset by ``d``: the hold point moves with it (braking: the moved
+        reference becomes the hold point), then for REANCHOR_S follows the estimate
+        itself: a reset puts the estimate on one GPS fix (0.3 m white noise), and the
+        filter's settling over the next fixes is not a motion to fly (it tilted the
+        vehicle 4.4° before; velocity feedback still holds it)."""
+        if self._brake is not None:
+            self._brake = None
+            self.p_hold = fl.ref.p_ned.copy()
+        elif self.p_hold is not None:
+            self.p_hold = self.p_hold + d
+        self._reanchor_until = fl.t_s + self.REANCHOR_S
+
     def update(self, fl, state, dt):
         t = state.t_s
         if self._brake is not None:
@@ -308,6 +324,8 @@ class HoldStep(Step):
                 return fl.auto_setpoint(rp)
             self.p_hold = rp.p_ned.copy()
             self._brake = None
+        if t < self._reanchor_until and self.p_hold is not None:
+            self.p_hold = state.p_ned.copy()
         if self._turn is None and self._t_hold is None:
             if self.heading_rad is not None and abs(wrap_pi(self.heading_rad
                                                             - fl.ref.heading_rad)) > 1e-3:
@@ -411,6 +429,16 @@ class LandStep(Step):
         zones.append(Zone(z_end - max(self._z0, alt1), slow))
         self._prof = plan_profile(zones, fl.vertical_limits())
         self._t0 = t
+
+    def follow_reset(self, fl, d) -> None:
+        """An estimator reset by ``d``: the landing point and descent move with it."""
+        if self._brake is not None:
+            self._brake = None                   # descend from the moved reference
+            self._xy = fl.ref.p_ned[:2].copy()
+            self._z0 = float(fl.ref.p_ned[2])
+        else:
+            self._xy = self._xy + d[:2]
+            self._z0 += float(d[2])
 
     def _touchdown(self, fl, state, v_ref_down: float) -> bool:
         """The land detector (autopilot.land_detector): thrust, specific force and v_z,
@@ -734,6 +762,21 @@ class FlightLogic:
         """Touchdown: armed on the ground, motors off; the program goes on (auto-disarm)."""
         self.phase = Phase.ARMED
         self.ref = Reference(self.ref.p_ned.copy(), np.zeros(3), self.ref.heading_rad, False)
+
+    def position_reset(self, jump_ned, state: VehicleState) -> None:
+        """The estimate jumped by ``jump_ned`` (m, an EKF reset): move the reference and the
+        current step's targets with it.  Hold and Land move their points; any other step
+        starts again from the moved reference (a path is planned anew from there)."""
+        d = np.asarray(jump_ned, float)
+        self.ref.p_ned = self.ref.p_ned + d
+        self.ground_z_ned += float(d[2])
+        step = self.step
+        if step is None or not step.started or self.phase is Phase.DISARMED:
+            return
+        if isinstance(step, (HoldStep, LandStep)):
+            step.follow_reset(self, d)
+        else:
+            step.start(self, state)
 
     def run(self, steps, name: str = "") -> None:
         """Fly ``steps`` (an iterable or generator of :class:`Step`) from the next frame."""
