@@ -449,7 +449,8 @@ class Commander:
             if np.linalg.norm(target - p0) < 0.05:
                 return None
             path, _, _ = polyline_path([p0, target])
-            zones = path.zones(fl.caps())
+            # DO_CHANGE_SPEED's ground speed applies to the repositions after it too
+            zones = path.zones(fl.caps(cruise=self.runner.cruise))
             return Trajectory(path, plan_profile(zones, fl.limits()), t0, psi, zones)
 
         self.flight.run([FollowStep(build, "reposition", acc_rad_m=0.5),
@@ -495,8 +496,8 @@ class Commander:
         self.flight.run([LandStep(blind=blind)], "land")
         self.set_mode_name(FlightMode.LAND)
 
-    def _return(self) -> None:
-        self.flight.run(return_steps(self.flight, self.param), "return")
+    def _return(self, direct: bool = False) -> None:
+        self.flight.run(return_steps(self.flight, self.param, direct=direct), "return")
         self.set_mode_name(FlightMode.RETURN)
 
     def _start_mission_program(self) -> None:
@@ -524,6 +525,29 @@ class Commander:
         return self._fence.breach(p_ned, self.param("GF_MAX_HOR_DIST"),
                                   self.param("GF_MAX_VER_DIST"))
 
+    # reaction time allowed between the breach prediction and the brake's start: one
+    # 10 Hz telemetry period of margin over the one-frame failsafe latency
+    FENCE_REACTION_S = 0.1
+
+    def _fence_predict(self, st) -> str | None:
+        """The fence check on where the vehicle would stop: the position plus the
+        jerk-limited stopping distance along the horizontal velocity (MPC_ACC_HOR,
+        MPC_JERK_AUTO, the brake's profile) and FENCE_REACTION_S of flight, so the action
+        starts before the boundary and the vehicle stops near it instead of beyond."""
+        why = self._fence_check(st.p_ned)
+        if why is not None or not (self.armed and self.in_air):
+            return why
+        v = np.asarray(st.v_ned, float)
+        speed = math.hypot(v[0], v[1])
+        if speed < 0.1:
+            return None
+        from .trajectory import change_distance
+        d = change_distance(speed, 0.0, self.flight.limits()) + speed * self.FENCE_REACTION_S
+        p = np.asarray(st.p_ned, float).copy()
+        p[:2] += v[:2] / speed * d
+        ahead = self._fence_check(p)
+        return None if ahead is None else f"{ahead} within the stopping distance {d:.1f} m"
+
     def _apply_failsafe(self, fired) -> None:
         act = fired.action
         self.announce(SEV_CRITICAL if act >= Action.RETURN else SEV_WARNING, fired.text)
@@ -539,7 +563,7 @@ class Commander:
         if act is Action.HOLD:
             self._hold()
         elif act is Action.RETURN:
-            self._return()
+            self._return(direct=fired.name == "geofence")
         elif act is Action.LAND:
             self._land()
         elif act is Action.LAND_BLIND:
@@ -582,7 +606,7 @@ class Commander:
         if st is None:
             return
         t = st.t_s
-        self.fence_breach = self._fence_check(st.p_ned) if self.fence_enabled else None
+        self.fence_breach = self._fence_predict(st) if self.fence_enabled else None
         sticks, of = fl.sticks, fl.offboard
         ap = self.ap
         inputs = FailsafeInputs(

@@ -109,9 +109,13 @@ def validate(items, home) -> None:
             raise MissionError(f"item {it.seq}: DO_JUMP to {it.param1:g} outside the mission")
 
 
-def return_steps(fl, param, on_landed=None):
+def return_steps(fl, param, on_landed=None, direct: bool = False):
     """Return: climb to RTL_RETURN_ALT above home (if lower and farther than RTL_MIN_DIST),
-    fly home at that height, land (``on_landed()`` at touchdown).  A generator of steps."""
+    fly home at that height, land (``on_landed()`` at touchdown).  A generator of steps.
+
+    ``direct`` (a geofence breach): leave at once, climbing on the way home (one
+    straight line to home at the return height, turning while flying) instead of
+    climbing on the spot outside the fence and turning there first."""
     home = fl.home_ned
     rtl_alt = param("RTL_RETURN_ALT")
     gf = param("GF_MAX_VER_DIST")
@@ -133,6 +137,17 @@ def return_steps(fl, param, on_landed=None):
             return None
         return fl_.trajectory(Path([Line(p0, end)]), fl_.caps(), t0, psi)
 
+    if direct:
+        def home_climbing(fl_, p0, psi, t0):
+            far = math.hypot(p0[0] - home[0], p0[1] - home[1]) > param("RTL_MIN_DIST")
+            end = np.array([home[0], home[1], min(p0[2], z_rtl) if far else p0[2]])
+            if np.linalg.norm(end - p0) < 0.05:
+                return None
+            return fl_.trajectory(Path([Line(p0, end)]), fl_.caps(), t0, psi)
+
+        yield FollowStep(home_climbing, "return: home", turn_first=False, acc_rad_m=0.5)
+        yield LandStep(on_landed=on_landed)
+        return
     yield FollowStep(climb, "return: climb", turn_first=False, fixed_heading=None,
                      acc_rad_m=math.inf)
     yield FollowStep(go_home, "return: home", acc_rad_m=0.5)

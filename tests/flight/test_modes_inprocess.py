@@ -484,9 +484,11 @@ def test_geofence_breach_holds():
     a = sim.arrays()
     x = a["x"]
     t_hold = first_time(a, (a["t"] > 1.0) & (a["mode"] == "hold"))
-    t_out = first_time(a, np.hypot(x[:, 0], x[:, 1]) > 5.0)
-    assert t_hold is not None and t_hold - t_out < 0.05
-    assert np.hypot(x[-1, 0], x[-1, 1]) < 5.0 + 2.5             # braked just outside
+    assert t_hold is not None
+    # the predictive check holds before the boundary (stopping distance ahead): the
+    # vehicle stops near it, never 3 m beyond (test_geofence_flight.py has the figures)
+    assert np.hypot(x[a["t"] <= t_hold, 0], x[a["t"] <= t_hold, 1]).max() < 5.0
+    assert np.hypot(x[:, 0], x[:, 1]).max() < 5.0 + 3.0
     assert any("geofence" in s for s in texts(sim))
 
 
@@ -511,8 +513,9 @@ def test_polygon_fence_from_the_mission_protocol():
     sim.run(8.0, script)
     a = sim.arrays()
     t_ret = first_time(a, a["mode"] == "return")
-    t_out = first_time(a, a["x"][:, 1] > 4.0)
-    assert t_ret is not None and 0 <= t_ret - t_out < 0.05
+    assert t_ret is not None
+    assert a["x"][a["t"] <= t_ret, 1].max() < 4.0                # predicted, before the edge
+    assert a["x"][:, 1].max() < 4.0 + 3.0
 
 
 def test_gps_loss_lands_in_place_and_disarms():
