@@ -30,6 +30,7 @@ from .commander import EARTH_RADIUS_M, Commander
 from .control import LqrController
 from .control_log import ControlLog
 from .rotor_filter import RotorSpeedFilter
+from .sensor_failures import SensorFailures
 from .flight import FlightLogic, FlightParams, Phase, VehicleState
 from .mavlink_io import ActuatorPacker, MavSocket
 
@@ -157,6 +158,7 @@ class Autopilot:
         # else BATTERY_STATUS battery_remaining / 100 (whole percent)
         self.battery_fraction: float | None = None
         self._battery_exact = False
+        self.sensor_failures = SensorFailures()   # as the plant reports them (SIM_FAIL)
         self.commander = Commander(self)
         self.log = ControlLog(cfg.run_dir / "control.npy") if cfg.run_dir else None
 
@@ -197,7 +199,7 @@ class Autopilot:
                     self.v_bus = v * 1e-3
                 if 0 <= m.battery_remaining <= 100 and not self._battery_exact:
                     self.battery_fraction = m.battery_remaining / 100.0
-            elif kind == "NAMED_VALUE_FLOAT":
+            elif kind in ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT"):
                 self._on_named_value(m)
             elif kind == "HIL_SENSOR":
                 self.on_frame(m)
@@ -205,7 +207,11 @@ class Autopilot:
     def _on_named_value(self, m) -> None:
         name = m.name.rstrip("\x00") if isinstance(m.name, str) else \
             bytes(m.name).rstrip(b"\x00").decode("ascii", "replace")
-        if name == "BAT_SOC":
+        if name == "SIM_FAIL" and m.get_type() == "NAMED_VALUE_INT":
+            for severity, text in self.sensor_failures.update(m.value):
+                self.commander.announce(severity, text)
+            return
+        if name == "BAT_SOC" and m.get_type() == "NAMED_VALUE_FLOAT":
             if math.isfinite(m.value) and 0.0 <= m.value <= 1.0:
                 self.battery_fraction = float(m.value)
                 self._battery_exact = True

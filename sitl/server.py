@@ -155,6 +155,7 @@ class PlantServer:
         if frame.battery_due:
             out.append(self._battery_status())
             out.append(self._battery_soc(t_us))
+            out.append(self._failure_state(t_us))
         if plant.frame_index % self._heartbeat_every == 0:
             out.append(enc["HEARTBEAT"](mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID,
                                         0, 0, mavlink.MAV_STATE_ACTIVE))
@@ -204,6 +205,16 @@ class PlantServer:
         soc = soc_float32_up(float(self.plant.x[dyn.X_SOC]))
         return self.mav.named_value_float_encode(
             (t_us // 1000) & 0xFFFFFFFF, BAT_SOC_NAME, soc).pack(self.mav)
+
+    def _failure_state(self, t_us: int) -> bytes:
+        """NAMED_VALUE_INT "SIM_FAIL": the failure injected into each sensor, 4 bits per
+        sensor in :data:`FAIL_SENSORS` order, each a MAVLink FAILURE_TYPE (0 ok, 1 off,
+        2 stuck, 3 garbage, 4 wrong: a zero reading or a GPS jump or drift).  The
+        autopilot's health report and announcements follow it, as PX4's do for a failure
+        injected into its simulated sensors."""
+        return self.mav.named_value_int_encode(
+            (t_us // 1000) & 0xFFFFFFFF, FAIL_NAME, failure_bits(self.plant.sensors,
+                                                                self.plant.time_s)).pack(self.mav)
 
     # --- incoming ------------------------------------------------------------------------
     def _handle(self, msg, addr) -> None:
@@ -481,6 +492,23 @@ class PlantServer:
 
 BAT_SOC_NAME = b"BAT_SOC"
 GPS_WRONG_JUMP_DEG = 0.001      # FAILURE_TYPE_WRONG's default GPS jump (ArduPilot's glitch test)
+
+
+FAIL_NAME = b"SIM_FAIL"
+FAIL_SENSORS = ("accel", "gyro", "mag", "baro", "gps")
+_FAILURE_TYPE = {None: 0, "off": 1, "stuck": 2, "noise": 3, "zero": 4}
+
+
+def failure_bits(sensors, t_s: float) -> int:
+    """The SIM_FAIL word of a SensorSuite (see PlantServer._failure_state)."""
+    word = 0
+    for i, name in enumerate(FAIL_SENSORS):
+        code = _FAILURE_TYPE[sensors.failure(name)] if sensors.enabled(name) else 1
+        if name == "gps" and code == 0 and (any(sensors.gps_offset)
+                                            or any(sensors.gps_drift_m(t_s))):
+            code = 4
+        word |= code << (4 * i)
+    return word
 
 
 def soc_float32_up(soc: float) -> float:

@@ -15,7 +15,8 @@ clock (wall seconds):
 - a long command (a handler that returns a :class:`Pending`) is acknowledged
   with IN_PROGRESS and its progress every :data:`PROGRESS_PERIOD_S` until it
   finishes, then with its final result; one that finishes within the first
-  period gets only the final ACK.
+  period gets only the final ACK; a ``single_ack`` one (MAV_CMD_INJECT_FAILURE,
+  carried out by the plant) only ever gets the final ACK.
 
 Handlers take a :class:`Command` (COMMAND_LONG and COMMAND_INT normalised)
 and return an :class:`~autopilot.vehicle_api.Outcome`, an ``(Outcome,
@@ -126,6 +127,9 @@ class Pending:
     else the progress in percent (0-100, or 255 when unknown)."""
 
     timeout_s: float = 30.0
+    # True: one ACK only, the final one (no IN_PROGRESS): a command that finishes in well
+    # under its timeout (PlantCommand), for clients that take the first ACK as the answer
+    single_ack: bool = False
 
     def poll(self, now_s: float):          # pragma: no cover - interface
         raise NotImplementedError
@@ -179,7 +183,8 @@ class CommandService:
             self.retransmissions += 1
             rec.t_s = now
             if rec.pending is not None:
-                self._ack(src, cmd.command, mavlink.MAV_RESULT_IN_PROGRESS, rec.progress)
+                if not rec.pending.single_ack:
+                    self._ack(src, cmd.command, mavlink.MAV_RESULT_IN_PROGRESS, rec.progress)
             else:
                 self._ack(src, cmd.command, rec.result)
             return
@@ -198,7 +203,8 @@ class CommandService:
                 rec.result = mavlink.MAV_RESULT_IN_PROGRESS
                 self._pending.append((key, src, rec))
         self._remember(key, rec)
-        self._ack(src, cmd.command, rec.result, rec.progress if rec.pending else 0)
+        if rec.pending is None or not rec.pending.single_ack:
+            self._ack(src, cmd.command, rec.result, rec.progress if rec.pending else 0)
         if followup is not None:
             try:
                 followup()
@@ -264,7 +270,7 @@ class CommandService:
                 self._ack(src, key[2], rec.result)
             else:
                 rec.progress = int(status)
-                if now - rec.reported_s >= PROGRESS_PERIOD_S:
+                if now - rec.reported_s >= PROGRESS_PERIOD_S and not pending.single_ack:
                     rec.reported_s = now
                     self._ack(src, key[2], mavlink.MAV_RESULT_IN_PROGRESS, rec.progress)
 
@@ -272,9 +278,12 @@ class CommandService:
 class PlantCommand(Pending):
     """A command carried out by the plant's component (MAV_CMD_INJECT_FAILURE sent to
     the autopilot, as MAVSDK's failure plugin does): sent from us to the plant,
-    finished by the plant's COMMAND_ACK, resent once, FAILED after ``timeout_s``."""
+    finished by the plant's COMMAND_ACK, resent once, FAILED after ``timeout_s``.
+    Answered once, with the plant's result (PX4 answers MAV_CMD_INJECT_FAILURE once
+    too); the plant answers within milliseconds, well inside MAVLink's 1 s retry."""
 
     timeout_s = 1.5
+    single_ack = True
     RESEND_S = 0.3
 
     def __init__(self, msg, send: Callable, clock):

@@ -41,7 +41,8 @@ M = mavlink
 # What the plant sends every frame for the autopilot itself: consumed, never routed.
 HIL_STREAM = frozenset({"RAW_RPM", "ESC_TELEMETRY_1_TO_4", "ODOMETRY", "HIL_GPS",
                         "HIL_STATE_QUATERNION", "BATTERY_STATUS", "HEARTBEAT", "HIL_SENSOR",
-                        "HIL_ACTUATOR_CONTROLS", "NAMED_VALUE_FLOAT"})
+                        "HIL_ACTUATOR_CONTROLS", "NAMED_VALUE_FLOAT",
+                        "NAMED_VALUE_INT"})
 # Messages the plant never needs even when addressed to all components.
 NOT_TO_PLANT = frozenset({
     "MANUAL_CONTROL", "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT",

@@ -112,6 +112,12 @@ class VehicleView:
                    (0x1C0, M.MAV_SYS_STATUS_SENSOR_3D_MAG),
                    (0xA00, M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE))
 
+    _FAILURE_BITS = (("accel", M.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
+                     ("gyro", M.MAV_SYS_STATUS_SENSOR_3D_GYRO),
+                     ("mag", M.MAV_SYS_STATUS_SENSOR_3D_MAG),
+                     ("baro", M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE),
+                     ("gps", M.MAV_SYS_STATUS_SENSOR_GPS))
+
     def __init__(self, ap, commander, identity, mav, hil: HilCache, clock, params=None):
         self.ap = ap
         self.commander = commander
@@ -177,6 +183,11 @@ class VehicleView:
         if self.hil.gps is not None and self.hil.gps.fix_type >= 3 and \
                 now - self.hil.gps_wall_s < 2.0:
             health |= M.MAV_SYS_STATUS_SENSOR_GPS
+        failures = getattr(self.ap, "sensor_failures", None)
+        if failures is not None:                  # injected failures clear their bits
+            for sensor, bit in self._FAILURE_BITS:
+                if failures.failed(sensor):
+                    health &= ~bit
         if self.ap.frames > self._frames_at_report:
             health |= M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         self._frames_at_report = self.ap.frames
