@@ -26,7 +26,7 @@ import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
 from .attitude import dcm_from_quat
-from .commander import EARTH_RADIUS_M, Commander
+from .commander import EARTH_RADIUS_M, SEV_WARNING, Commander
 from .control import LqrController
 from .control_log import ControlLog
 from .rotor_filter import RotorSpeedFilter
@@ -159,6 +159,7 @@ class Autopilot:
         self.battery_fraction: float | None = None
         self._battery_exact = False
         self.sensor_failures = SensorFailures()   # as the plant reports them (SIM_FAIL)
+        self._reset_counts: tuple[int, int] | None = None   # the EKF's position resets
         self.commander = Commander(self)
         self.log = ControlLog(cfg.run_dir / "control.npy") if cfg.run_dir else None
 
@@ -258,7 +259,7 @@ class Autopilot:
         setpoints by the jump, so the vehicle stays where it is instead of flying the
         jump back (a 0.001 deg GPS glitch: 111 m, which flipped it before)."""
         counts = self.source.est.reset_counts()
-        last = getattr(self, "_reset_counts", None)
+        last = self._reset_counts
         self._reset_counts = counts
         if last is None or counts == last or prev is None:
             return
@@ -269,8 +270,8 @@ class Autopilot:
             jump[2] = 0.0
         log.warning("EKF position reset by %s m: setpoints follow", np.round(jump, 2).tolist())
         self.flight.position_reset(jump, state)
-        self.commander.announce(4, f"EKF position reset ({np.linalg.norm(jump):.1f} m): "
-                                   f"setpoints follow")
+        self.commander.announce(SEV_WARNING, f"EKF position reset "
+                                             f"({np.linalg.norm(jump):.1f} m): setpoints follow")
 
     def home(self):
         """(lat_deg, lon_deg, alt_msl_m) of the NED origin, once known."""

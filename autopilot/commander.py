@@ -36,7 +36,7 @@ from .flight_params import ParamView
 from .geo import EARTH_RADIUS_M, global_from_ned, ned_from_global
 from .geofence import FenceError, Geofence
 from .mission import MissionError, MissionRunner, return_steps, validate
-from .trajectory import Trajectory, plan_profile, polyline_path
+from .trajectory import Trajectory, change_distance, plan_profile, polyline_path
 from .vehicle_api import ACCEPTED, FlightMode, MissionStore, Outcome, Result
 
 log = logging.getLogger(__name__)
@@ -541,7 +541,6 @@ class Commander:
         speed = math.hypot(v[0], v[1])
         if speed < 0.1:
             return None
-        from .trajectory import change_distance
         d = change_distance(speed, 0.0, self.flight.limits()) + speed * self.FENCE_REACTION_S
         p = np.asarray(st.p_ned, float).copy()
         p[:2] += v[:2] / speed * d
