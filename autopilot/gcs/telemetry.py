@@ -153,6 +153,12 @@ class VehicleView:
         return action is not None and int(action) > 1      # beyond a mere warning
 
     def battery_remaining(self) -> int:
+        """Whole percent, rounded down from the exact charge the failsafes judge (so 15 %
+        means at least 15 %, and "below 15 %" fires only once this reads 14); the plant's
+        BATTERY_STATUS percent when no exact charge is known."""
+        frac = getattr(self.ap, "battery_fraction", None)
+        if frac is not None and math.isfinite(frac):
+            return min(max(int(math.floor(frac * 100.0 + 1e-9)), 0), 100)
         b = self.hil.battery
         if b is not None and 0 <= b.battery_remaining <= 100:
             return int(b.battery_remaining)

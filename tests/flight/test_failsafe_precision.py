@@ -75,3 +75,16 @@ def test_gps_loss_stays_until_the_fix_returns_not_until_touchdown():
     assert f.action is Action.LAND_BLIND and t == pytest.approx(2.0, abs=0.005)
     (t, n), = cleared
     assert n == "gps" and t == pytest.approx(3.0, abs=0.005)
+
+
+def test_battery_charge_state_on_the_failsafe_levels():
+    from pymavlink.dialects.v20 import all as M
+
+    from autopilot.gcs.telemetry import battery_charge_state
+    reg = Float32Registry(BAT_LOW_THR=0.15, BAT_CRIT_THR=0.07, BAT_EMERGEN_THR=0.05)
+    states = [battery_charge_state(f, reg.get) for f in (0.2, 0.15, 0.1499, 0.07, 0.0699,
+                                                          0.05, 0.0499)]
+    assert states == [M.MAV_BATTERY_CHARGE_STATE_OK, M.MAV_BATTERY_CHARGE_STATE_OK,
+                      M.MAV_BATTERY_CHARGE_STATE_LOW, M.MAV_BATTERY_CHARGE_STATE_LOW,
+                      M.MAV_BATTERY_CHARGE_STATE_CRITICAL, M.MAV_BATTERY_CHARGE_STATE_CRITICAL,
+                      M.MAV_BATTERY_CHARGE_STATE_EMERGENCY]
