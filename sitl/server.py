@@ -3,8 +3,10 @@
 Per frame the plant sends one datagram holding RAW_RPM × 4 (the rotor speed
 sensor), ESC_TELEMETRY_1_TO_4 (the ESCs' exact rotor speeds, voltages and
 currents), ODOMETRY (full-precision truth), HIL_GPS when due, HIL_STATE_QUATERNION (50 Hz),
-BATTERY_STATUS with NAMED_VALUE_FLOAT "BAT_SOC" (10 Hz, see
-:func:`soc_float32_up`), HEARTBEAT (1 Hz) and, last, HIL_SENSOR, which
+BATTERY_STATUS with NAMED_VALUE_FLOAT "BAT_SOC" (the exact charge, see
+:func:`soc_float32_up`) and NAMED_VALUE_INT "SIM_FAIL" (the injected sensor
+failures, see :func:`failure_bits`) (10 Hz), HEARTBEAT (1 Hz) and, last,
+HIL_SENSOR, which
 closes the frame.  The autopilot answers with HIL_ACTUATOR_CONTROLS whose
 ``time_usec`` is the frame's.
 
