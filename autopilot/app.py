@@ -26,10 +26,11 @@ import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
 from .attitude import dcm_from_quat
-from .commander import EARTH_RADIUS_M, Commander
+from .commander import EARTH_RADIUS_M, SEV_WARNING, Commander
 from .control import LqrController
 from .control_log import ControlLog
 from .rotor_filter import RotorSpeedFilter
+from .sensor_failures import SensorFailures
 from .flight import FlightLogic, FlightParams, Phase, VehicleState
 from .mavlink_io import ActuatorPacker, MavSocket
 
@@ -129,6 +130,10 @@ class Autopilot:
         self.plant_addr = (cfg.plant_host, cfg.plant_port + cfg.instance)
         self.controller = LqrController(schedule)
         self.flight = FlightLogic(flight_params)
+        # the land detector's thrust reference: ΣΩ² at the hover trim (V = 0, V_z = 0)
+        i_v = int(np.argmin(np.abs(schedule.speeds)))
+        i_z = int(np.argmin(np.abs(schedule.climbs)))
+        self.flight.hover_omega_sq = float(np.sum(np.asarray(schedule.omega[i_v, i_z]) ** 2))
         self.source = TruthSource() if cfg.estimator == "truth" else EkfSource()
         self.truth = self.source if cfg.estimator == "truth" else TruthSource()
         self.use_truth = cfg.estimator == "truth"
@@ -149,7 +154,12 @@ class Autopilot:
         # GPS receiver and battery as the plant reports them (failsafes, pre-arm checks)
         self.gps_fix_type: int | None = None      # last HIL_GPS fix_type
         self.gps_t_s: float | None = None         # its time (plant clock)
-        self.battery_fraction: float | None = None    # BATTERY_STATUS battery_remaining / 100
+        # the charge as the battery's fuel gauge reports it: NAMED_VALUE_FLOAT "BAT_SOC" (exact),
+        # else BATTERY_STATUS battery_remaining / 100 (whole percent)
+        self.battery_fraction: float | None = None
+        self._battery_exact = False
+        self.sensor_failures = SensorFailures()   # as the plant reports them (SIM_FAIL)
+        self._reset_counts: tuple[int, int] | None = None   # the EKF's position resets
         self.commander = Commander(self)
         self.log = ControlLog(cfg.run_dir / "control.npy") if cfg.run_dir else None
 
@@ -188,10 +198,27 @@ class Autopilot:
                 v = m.voltages[0]
                 if 0 < v < 65535:
                     self.v_bus = v * 1e-3
-                if 0 <= m.battery_remaining <= 100:
+                if 0 <= m.battery_remaining <= 100 and not self._battery_exact:
                     self.battery_fraction = m.battery_remaining / 100.0
+            elif kind in ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT"):
+                self._on_named_value(m)
             elif kind == "HIL_SENSOR":
                 self.on_frame(m)
+
+    def _on_named_value(self, m) -> None:
+        name = m.name.rstrip("\x00") if isinstance(m.name, str) else \
+            bytes(m.name).rstrip(b"\x00").decode("ascii", "replace")
+        if name == "SIM_FAIL" and m.get_type() == "NAMED_VALUE_INT":
+            for severity, text in self.sensor_failures.update(m.value):
+                self.commander.announce(severity, text)
+            return
+        if name == "BAT_SOC" and m.get_type() == "NAMED_VALUE_FLOAT":
+            if math.isfinite(m.value) and 0.0 <= m.value <= 1.0:
+                self.battery_fraction = float(m.value)
+                self._battery_exact = True
+            else:
+                self.rejected += 1
+                log.warning("BAT_SOC %r outside [0, 1]: dropped", m.value)
 
     def on_frame(self, m) -> None:
         t_us = m.time_usec
@@ -209,6 +236,9 @@ class Autopilot:
         self.frames += 1
         if isinstance(self.source, EkfSource):
             self.source.on_sensor(m)
+        # the accelerometer's specific force (body FRD, m/s²) for the land detector
+        self.flight.specific_force_b = ((m.xacc, m.yacc, m.zacc) if m.fields_updated & 0x7
+                                        else None)
         if self._rpm_fresh:
             self._rpm_fresh = False
             filtered = self.rotor_filter.value()
@@ -223,6 +253,25 @@ class Autopilot:
         self.commander.update()
         for hook in list(self.frame_hooks):
             hook(self)
+
+    def _follow_resets(self, prev, state, dt: float) -> None:
+        """An EKF position reset (GPS after long rejection) moves the flight logic's
+        setpoints by the jump, so the vehicle stays where it is instead of flying the
+        jump back (a 0.001 deg GPS glitch: 111 m, which flipped it before)."""
+        counts = self.source.est.reset_counts()
+        last = self._reset_counts
+        self._reset_counts = counts
+        if last is None or counts == last or prev is None:
+            return
+        jump = np.asarray(state.p_ned) - np.asarray(prev.p_ned) - np.asarray(prev.v_ned) * dt
+        if counts[0] == last[0]:
+            jump[:2] = 0.0
+        if counts[1] == last[1]:
+            jump[2] = 0.0
+        log.warning("EKF position reset by %s m: setpoints follow", np.round(jump, 2).tolist())
+        self.flight.position_reset(jump, state)
+        self.commander.announce(SEV_WARNING, f"EKF position reset "
+                                             f"({np.linalg.norm(jump):.1f} m): setpoints follow")
 
     def home(self):
         """(lat_deg, lon_deg, alt_msl_m) of the NED origin, once known."""
@@ -241,8 +290,11 @@ class Autopilot:
                             np.asarray(st.q_ned_b), np.asarray(st.w_b), self.omega.copy())
 
     def control_step(self, t_s: float, dt: float) -> np.ndarray:
+        prev = self.state
         state = self.current_state(t_s)
         self.state = state
+        if state is not None and isinstance(self.source, EkfSource):
+            self._follow_resets(prev, state, dt)
         sp = None
         x_sim = None if state is None else state.sim_vector()
         if x_sim is None or not math.isfinite(x_sim.sum()):

@@ -42,6 +42,7 @@ import numpy as np
 
 from .control import Setpoint, yaw_frame
 from .flight_params import ParamView
+from .land_detector import LandDetector, LandState
 from .trajectory import (G_M_S2, Line, MotionLimits, Path, ProfileError, RefPoint, SpeedCaps,
                          Trajectory, Zone, change_distance, heading_profile, plan_profile,
                          wrap_pi)
@@ -290,6 +291,7 @@ class HoldStep(Step):
         self._brake = None
         self._turn = None
         self._t_hold = None
+        self._reanchor_until = -math.inf
 
     def start(self, fl, state):
         p0, v0 = fl.start_point(state)
@@ -299,6 +301,21 @@ class HoldStep(Step):
                 self.p_hold = p0.copy()
         fl.ref.valid = True
 
+    REANCHOR_S = 2.0      # after a reset the hold point follows the estimate this long
+
+    def follow_reset(self, fl, d) -> None:
+        """An estimator reset by ``d``: the hold point moves with it (braking: the moved
+        reference becomes the hold point), then for REANCHOR_S follows the estimate
+        itself: a reset puts the estimate on one GPS fix (0.3 m white noise), and the
+        filter's settling over the next fixes is not a motion to fly (it tilted the
+        vehicle 4.4° before; velocity feedback still holds it)."""
+        if self._brake is not None:
+            self._brake = None
+            self.p_hold = fl.ref.p_ned.copy()
+        elif self.p_hold is not None:
+            self.p_hold = self.p_hold + d
+        self._reanchor_until = fl.t_s + self.REANCHOR_S
+
     def update(self, fl, state, dt):
         t = state.t_s
         if self._brake is not None:
@@ -307,6 +324,8 @@ class HoldStep(Step):
                 return fl.auto_setpoint(rp)
             self.p_hold = rp.p_ned.copy()
             self._brake = None
+        if t < self._reanchor_until and self.p_hold is not None:
+            self.p_hold = state.p_ned.copy()
         if self._turn is None and self._t_hold is None:
             if self.heading_rad is not None and abs(wrap_pi(self.heading_rad
                                                             - fl.ref.heading_rad)) > 1e-3:
@@ -368,7 +387,7 @@ class TakeoffStep(Step):
 
 class LandStep(Step):
     """Descend and land: fast to MPC_LAND_ALT1 above the ground, then MPC_LAND_SPEED;
-    touchdown when the vehicle stops while the reference keeps going down; motors off,
+    touchdown by the land detector (:mod:`autopilot.land_detector`); motors off,
     disarm after COM_DISARM_LAND.  ``blind``: no horizontal position feedback (operator
     mode with level r), for a lost GPS."""
     name = "land"
@@ -385,6 +404,7 @@ class LandStep(Step):
         self._heading = 0.0
         self._since = None
         self._landed_t = None
+        self.detector = LandDetector()
 
     def start(self, fl, state):
         fl.phase = Phase.LAND
@@ -410,6 +430,40 @@ class LandStep(Step):
         self._prof = plan_profile(zones, fl.vertical_limits())
         self._t0 = t
 
+    def follow_reset(self, fl, d) -> None:
+        """An estimator reset by ``d``: the landing point and descent move with it."""
+        if self._brake is not None:
+            self._brake = None                   # descend from the moved reference
+            self._xy = fl.ref.p_ned[:2].copy()
+            self._z0 = float(fl.ref.p_ned[2])
+        else:
+            self._xy = self._xy + d[:2]
+            self._z0 += float(d[2])
+
+    def _touchdown(self, fl, state, v_ref_down: float) -> bool:
+        """The land detector (autopilot.land_detector): thrust, specific force and v_z,
+        horizontal speed only with GPS; without rotor speeds, hover thrust or an
+        accelerometer, the old rule (stopped while the reference goes on down)."""
+        t = state.t_s
+        omega_sq = float(np.sum(np.asarray(state.omega_rad_s) ** 2))
+        if fl.hover_omega_sq and omega_sq > 0.0 and fl.specific_force_b is not None:
+            v = state.v_ned
+            st = self.detector.update(
+                t, descending=v_ref_down > 0.0, thrust_ratio=omega_sq / fl.hover_omega_sq,
+                specific_force_z_b=float(fl.specific_force_b[2]), v_z_m_s=float(v[2]),
+                v_xy_m_s=None if self.blind else math.hypot(v[0], v[1]),
+                rate_rad_s=float(np.linalg.norm(state.w_b)))
+            return st is LandState.LANDED
+        speed = float(np.linalg.norm(state.v_ned))
+        z_ref = self._z0 + self._prof.sample(t - self._t0)[0]
+        if z_ref - state.p_ned[2] > fl.params.touchdown_gap_m and \
+                speed < fl.params.touchdown_speed_m_s:
+            if self._since is None:
+                self._since = t
+            return t - self._since >= fl.params.touchdown_time_s
+        self._since = None
+        return False
+
     def update(self, fl, state, dt):
         t = state.t_s
         if self._landed_t is not None:
@@ -431,22 +485,14 @@ class LandStep(Step):
         z_ref = self._z0 + s
         p_ref = np.array([self._xy[0], self._xy[1], z_ref])
         v_ref = np.array([0.0, 0.0, v])
-        # touchdown: the vehicle has stopped although the reference goes on down
-        speed = float(np.linalg.norm(state.v_ned))
-        blocked = z_ref - state.p_ned[2] > fl.params.touchdown_gap_m
-        if blocked and speed < fl.params.touchdown_speed_m_s:
-            if self._since is None:
-                self._since = t
-            elif t - self._since >= fl.params.touchdown_time_s:
-                self._landed_t = t
-                fl.ground_z_ned = float(state.p_ned[2])
-                fl.emit("landed")
-                if self.on_landed:
-                    self.on_landed()
-                fl.motors_off_on_ground()
-                return None
-        else:
-            self._since = None
+        if self._touchdown(fl, state, v):
+            self._landed_t = t
+            fl.ground_z_ned = float(state.p_ned[2])
+            fl.emit("landed")
+            if self.on_landed:
+                self.on_landed()
+            fl.motors_off_on_ground()
+            return None
         if self.blind:
             return fl.operator_setpoint(tilted_frame(self._heading), z_ref, -v, v_z_ref=v)
         return fl.auto_setpoint(RefPoint(p_ref, v_ref, np.array([0.0, 0.0, a]), self._heading,
@@ -676,6 +722,10 @@ class FlightLogic:
         self._wp = None
         self._wp_mode = None
         self.target_alt_m = params.takeoff_alt_m
+        # land detector inputs the app sets: ΣΩ² at hover (None: thrust unknown) and the
+        # last accelerometer reading (body FRD, m/s²; None: not reported)
+        self.hover_omega_sq: float | None = None
+        self.specific_force_b = None
 
     # --- status ----------------------------------------------------------------------------
     @property
@@ -712,6 +762,21 @@ class FlightLogic:
         """Touchdown: armed on the ground, motors off; the program goes on (auto-disarm)."""
         self.phase = Phase.ARMED
         self.ref = Reference(self.ref.p_ned.copy(), np.zeros(3), self.ref.heading_rad, False)
+
+    def position_reset(self, jump_ned, state: VehicleState) -> None:
+        """The estimate jumped by ``jump_ned`` (m, an EKF reset): move the reference and the
+        current step's targets with it.  Hold and Land move their points; any other step
+        starts again from the moved reference (a path is planned anew from there)."""
+        d = np.asarray(jump_ned, float)
+        self.ref.p_ned = self.ref.p_ned + d
+        self.ground_z_ned += float(d[2])
+        step = self.step
+        if step is None or not step.started or self.phase is Phase.DISARMED:
+            return
+        if isinstance(step, (HoldStep, LandStep)):
+            step.follow_reset(self, d)
+        else:
+            step.start(self, state)
 
     def run(self, steps, name: str = "") -> None:
         """Fly ``steps`` (an iterable or generator of :class:`Step`) from the next frame."""

@@ -3,7 +3,10 @@
 Per frame the plant sends one datagram holding RAW_RPM × 4 (the rotor speed
 sensor), ESC_TELEMETRY_1_TO_4 (the ESCs' exact rotor speeds, voltages and
 currents), ODOMETRY (full-precision truth), HIL_GPS when due, HIL_STATE_QUATERNION (50 Hz),
-BATTERY_STATUS (10 Hz), HEARTBEAT (1 Hz) and, last, HIL_SENSOR, which
+BATTERY_STATUS with NAMED_VALUE_FLOAT "BAT_SOC" (the exact charge, see
+:func:`soc_float32_up`) and NAMED_VALUE_INT "SIM_FAIL" (the injected sensor
+failures, see :func:`failure_bits`) (10 Hz), HEARTBEAT (1 Hz) and, last,
+HIL_SENSOR, which
 closes the frame.  The autopilot answers with HIL_ACTUATOR_CONTROLS whose
 ``time_usec`` is the frame's.
 
@@ -153,6 +156,8 @@ class PlantServer:
             out.append(self._state_quaternion(t_us))
         if frame.battery_due:
             out.append(self._battery_status())
+            out.append(self._battery_soc(t_us))
+            out.append(self._failure_state(t_us))
         if plant.frame_index % self._heartbeat_every == 0:
             out.append(enc["HEARTBEAT"](mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID,
                                         0, 0, mavlink.MAV_STATE_ACTIVE))
@@ -194,6 +199,24 @@ class PlantServer:
         return self._enc["BATTERY_STATUS"](
             0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
             int(round(current * 100)), max(used_mAh, 0), -1, int(round(soc * 100)))
+
+    def _battery_soc(self, t_us: int) -> bytes:
+        """NAMED_VALUE_FLOAT "BAT_SOC": the exact state of charge (BATTERY_STATUS carries only
+        whole percent), rounded up to float32 so the reported charge is never below the true
+        one and a failsafe threshold can never be seen crossed early."""
+        soc = soc_float32_up(float(self.plant.x[dyn.X_SOC]))
+        return self.mav.named_value_float_encode(
+            (t_us // 1000) & 0xFFFFFFFF, BAT_SOC_NAME, soc).pack(self.mav)
+
+    def _failure_state(self, t_us: int) -> bytes:
+        """NAMED_VALUE_INT "SIM_FAIL": the failure injected into each sensor, 4 bits per
+        sensor in :data:`FAIL_SENSORS` order, each a MAVLink FAILURE_TYPE (0 ok, 1 off,
+        2 stuck, 3 garbage, 4 wrong: a zero reading or a GPS jump or drift).  The
+        autopilot's health report and announcements follow it, as PX4's do for a failure
+        injected into its simulated sensors."""
+        return self.mav.named_value_int_encode(
+            (t_us // 1000) & 0xFFFFFFFF, FAIL_NAME, failure_bits(self.plant.sensors,
+                                                                self.plant.time_s)).pack(self.mav)
 
     # --- incoming ------------------------------------------------------------------------
     def _handle(self, msg, addr) -> None:
@@ -326,9 +349,25 @@ class PlantServer:
                    mavlink.FAILURE_UNIT_SENSOR_GPS: "gps"}
         if unit not in sensors:
             return mavlink.MAV_RESULT_UNSUPPORTED
-        self.plant.sensors.set_failure(sensors[unit], ok_types[kind])
+        if unit == mavlink.FAILURE_UNIT_SENSOR_GPS and kind in (mavlink.FAILURE_TYPE_WRONG,
+                                                               mavlink.FAILURE_TYPE_OK):
+            self._gps_wrong(kind == mavlink.FAILURE_TYPE_WRONG)
+        self.plant.sensors.set_failure(
+            sensors[unit], None if unit == mavlink.FAILURE_UNIT_SENSOR_GPS
+            and kind == mavlink.FAILURE_TYPE_WRONG else ok_types[kind])
         self.plant.log_event(f"{sensors[unit]} failure: {ok_types[kind] or 'cleared'}")
         return mavlink.MAV_RESULT_ACCEPTED
+
+    def _gps_wrong(self, on: bool) -> None:
+        """GPS FAILURE_TYPE_WRONG: a position jump, the SIM_GPS_JUMP_* values if any is set,
+        else GPS_WRONG_JUMP_DEG north (about 111 m); FAILURE_TYPE_OK removes it."""
+        v = self.params.values
+        if on and not (v["SIM_GPS_JUMP_N"] or v["SIM_GPS_JUMP_E"] or v["SIM_GPS_JUMP_U"]):
+            v["SIM_GPS_JUMP_N"] = GPS_WRONG_JUMP_DEG
+        elif not on:
+            v["SIM_GPS_JUMP_N"] = v["SIM_GPS_JUMP_E"] = v["SIM_GPS_JUMP_U"] = 0.0
+        self.plant.sensors.set_gps_offset(v["SIM_GPS_JUMP_N"], v["SIM_GPS_JUMP_E"],
+                                          v["SIM_GPS_JUMP_U"])
 
     def _place(self, msg) -> int:
         """MAV_CMD_USER_1: place the vehicle at (N, E, D) m with E123 (roll, pitch, yaw) deg,
@@ -451,6 +490,37 @@ class PlantServer:
                 wall0 += behind
             self._apply_and_advance()
         return "stopped"
+
+
+BAT_SOC_NAME = b"BAT_SOC"
+GPS_WRONG_JUMP_DEG = 0.001      # FAILURE_TYPE_WRONG's default GPS jump (ArduPilot's glitch test)
+
+
+FAIL_NAME = b"SIM_FAIL"
+FAIL_SENSORS = ("accel", "gyro", "mag", "baro", "gps")
+_FAILURE_TYPE = {None: 0, "off": 1, "stuck": 2, "noise": 3, "zero": 4}
+
+
+def failure_bits(sensors, t_s: float) -> int:
+    """The SIM_FAIL word of a SensorSuite (see PlantServer._failure_state)."""
+    word = 0
+    for i, name in enumerate(FAIL_SENSORS):
+        code = _FAILURE_TYPE[sensors.failure(name)] if sensors.enabled(name) else 1
+        if name == "gps" and code == 0 and (any(sensors.gps_offset)
+                                            or any(sensors.gps_drift_m(t_s))):
+            code = 4
+        word |= code << (4 * i)
+    return word
+
+
+def soc_float32_up(soc: float) -> float:
+    """The smallest float32 not below ``soc`` (as a float): the value NAMED_VALUE_FLOAT
+    carries without rounding the charge down (float32 spacing near 0.15 is 1.5e-8, about
+    27 us of hover drain)."""
+    f = np.float32(soc)
+    if float(f) < soc:
+        f = np.nextafter(f, np.float32(np.inf))
+    return float(f)
 
 
 def _param_name(raw) -> str:

@@ -26,6 +26,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
+from ..failsafe import decimal_of_float32
 from ..geo import ned_from_global
 from ..vehicle_api import FlightMode
 from .heartbeat import system_status
@@ -111,6 +112,12 @@ class VehicleView:
                    (0x1C0, M.MAV_SYS_STATUS_SENSOR_3D_MAG),
                    (0xA00, M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE))
 
+    _FAILURE_BITS = (("accel", M.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
+                     ("gyro", M.MAV_SYS_STATUS_SENSOR_3D_GYRO),
+                     ("mag", M.MAV_SYS_STATUS_SENSOR_3D_MAG),
+                     ("baro", M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE),
+                     ("gps", M.MAV_SYS_STATUS_SENSOR_GPS))
+
     def __init__(self, ap, commander, identity, mav, hil: HilCache, clock, params=None):
         self.ap = ap
         self.commander = commander
@@ -160,6 +167,12 @@ class VehicleView:
         return action is not None and int(action) > 1      # beyond a mere warning
 
     def battery_remaining(self) -> int:
+        """Whole percent, rounded down from the exact charge the failsafes judge (so 15 %
+        means at least 15 %, and "below 15 %" fires only once this reads 14); the plant's
+        BATTERY_STATUS percent when no exact charge is known."""
+        frac = getattr(self.ap, "battery_fraction", None)
+        if frac is not None and math.isfinite(frac):
+            return min(max(int(math.floor(frac * 100.0 + 1e-9)), 0), 100)
         b = self.hil.battery
         if b is not None and 0 <= b.battery_remaining <= 100:
             return int(b.battery_remaining)
@@ -193,6 +206,11 @@ class VehicleView:
         if self.hil.gps is not None and self.hil.gps.fix_type >= 3 and \
                 now - self.hil.gps_wall_s < 2.0 and self.ready():
             health |= M.MAV_SYS_STATUS_SENSOR_GPS
+        failures = getattr(self.ap, "sensor_failures", None)
+        if failures is not None:                  # injected failures clear their bits
+            for sensor, bit in self._FAILURE_BITS:
+                if failures.failed(sensor):
+                    health &= ~bit
         if self.ap.frames > self._frames_at_report:
             health |= M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         self._frames_at_report = self.ap.frames
@@ -206,8 +224,10 @@ class VehicleView:
         if self.ready():
             health |= M.MAV_SYS_STATUS_AHRS | self.CONTROLS
         remaining = self.battery_remaining()
-        crit = float(self.params.get("BAT_CRIT_THR")) * 100 if self.params is not None else 7.0
-        if ap.v_bus >= getattr(cm, "battery_min_v", 0.0) and (remaining < 0 or remaining > crit):
+        frac = getattr(ap, "battery_fraction", None)
+        charge_ok = frac is None or self.params is None or battery_charge_state(
+            frac, self.params.get) < M.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        if ap.v_bus >= getattr(cm, "battery_min_v", 0.0) and charge_ok:
             health |= M.MAV_SYS_STATUS_SENSOR_BATTERY
         if self.armable():                 # MAVSDK's is_armable reads this bit alone
             health |= M.MAV_SYS_STATUS_PREARM_CHECK
@@ -239,14 +259,9 @@ class VehicleView:
             voltages = [_u16(self.ap.v_bus * 1000)] + [UINT16_MAX] * 9
             current, consumed = -1, -1
         state = M.MAV_BATTERY_CHARGE_STATE_UNDEFINED
-        if remaining >= 0 and self.params is not None:
-            frac = remaining / 100.0
-            if frac <= self.params.get("BAT_CRIT_THR"):
-                state = M.MAV_BATTERY_CHARGE_STATE_CRITICAL
-            elif frac <= self.params.get("BAT_LOW_THR"):
-                state = M.MAV_BATTERY_CHARGE_STATE_LOW
-            else:
-                state = M.MAV_BATTERY_CHARGE_STATE_OK
+        frac = getattr(self.ap, "battery_fraction", None)    # the exact charge, as judged
+        if frac is not None and self.params is not None:
+            state = battery_charge_state(frac, self.params.get)
         return self.mav.battery_status_encode(
             0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, voltages, current,
             consumed, -1, remaining, 0, state)
@@ -490,3 +505,15 @@ class TelemetryService:
                     due[mid] = t
                 nxt = min(nxt, t)
         self._next = nxt
+
+
+def battery_charge_state(frac: float, param) -> int:
+    """MAV_BATTERY_CHARGE_STATE of the charge ``frac`` (0..1) on the failsafe's levels:
+    below BAT_EMERGEN_THR emergency, below BAT_CRIT_THR critical, below BAT_LOW_THR low."""
+    if frac < decimal_of_float32(param("BAT_EMERGEN_THR")):
+        return M.MAV_BATTERY_CHARGE_STATE_EMERGENCY
+    if frac < decimal_of_float32(param("BAT_CRIT_THR")):
+        return M.MAV_BATTERY_CHARGE_STATE_CRITICAL
+    if frac < decimal_of_float32(param("BAT_LOW_THR")):
+        return M.MAV_BATTERY_CHARGE_STATE_LOW
+    return M.MAV_BATTERY_CHARGE_STATE_OK
