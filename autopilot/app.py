@@ -144,6 +144,7 @@ class Autopilot:
         self.u = np.zeros(4)
         self.state: VehicleState | None = None
         self.frame_hooks = []             # callables(autopilot) run after each control step
+        self.notices: list[str] = []      # start-up problems the user must see (launchers)
         self._truth_home = None
         self._started = False
         # GPS receiver and battery as the plant reports them (failsafes, pre-arm checks)

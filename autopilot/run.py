@@ -85,7 +85,8 @@ def build_autopilot(args: argparse.Namespace):
 
         def announce(autopilot):
             if autopilot.source.ready():
-                ready.touch()
+                # the start-up notices (a damaged parameter file ...), one a line
+                ready.write_text("".join(f"{text}\n" for text in autopilot.notices))
                 autopilot.frame_hooks.remove(announce)
         ap.frame_hooks.append(announce)
     return ap

@@ -155,6 +155,26 @@ def connect_text(instances: list[int], run_dirs: dict | None = None, clock: str 
     return "\n".join(lines)
 
 
+def ready_notices(child: Child) -> list[str]:
+    """The notices an autopilot wrote into its ready file (one a line)."""
+    path = Path(child.argv[child.argv.index("--ready-file") + 1])
+    try:
+        return [line for line in path.read_text().splitlines() if line.strip()]
+    except OSError:
+        return []
+
+
+def user_error_line(child: Child) -> str | None:
+    """The user error (``quadsitl <command>: ...`` to the end of the log, exit status 2)
+    a child printed, if it did."""
+    try:
+        lines = child.log_path.read_text(errors="replace").splitlines()
+    except OSError:
+        return None
+    starts = [k for k, line in enumerate(lines) if line.startswith("quadsitl ")]
+    return "\n".join(lines[starts[-1]:]).rstrip() if starts else None
+
+
 def spin_window_us(lockstep: bool, spin_us: float | None, instances: int,
                    cpus: int) -> float | None:
     """The ``--spin-us`` to pass on (None: the processes' own default).
@@ -227,6 +247,9 @@ def _cmd_up(args: argparse.Namespace) -> int:
             if not announced and all_ready():
                 print(connect_text(instances, run_dirs, clock), flush=True)
                 announced = True
+                for c in autopilots:          # what the autopilot wants the user to know
+                    for line in ready_notices(c):
+                        print(f"{c.name}: WARNING: {line}", flush=True)
             for c in children:
                 if c.alive():
                     continue
@@ -234,6 +257,9 @@ def _cmd_up(args: argparse.Namespace) -> int:
                 if code == 0 and args.duration is not None and (
                         c in plants or not partner[id(c)].alive()):
                     continue           # this vehicle finished its --duration run
+                said = user_error_line(c) if code == 2 else None
+                if said:                   # the child refused what the user gave it
+                    raise UserError(f"{said.removeprefix('quadsitl ')} (nothing is running)")
                 raise UserError(f"the {c.name} process died (exit code {code}); its log "
                                 f"{c.log_path} ends with:\n{c.last_lines()}")
             if args.duration is not None and not any(p.alive() for p in plants):

@@ -48,6 +48,10 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
                    help="lockstep: poll for the autopilot's answer for up to US "
                         "microseconds before blocking (default 2000 with two or more CPUs, "
                         "else 0; 0 always blocks)")
+    p.add_argument("--control-port", type=int, default=None, metavar="PORT",
+                   help="also serve the SIM_* parameters and commands (not the motors) to "
+                        "any local tool on this UDP port (default: only through the "
+                        "autopilot)")
     p.add_argument("--disable-sensor", action="append", default=[], metavar="NAME",
                    choices=("accel", "gyro", "mag", "baro", "gps", "rotor_speed"),
                    help="leave a sensor out of the messages (repeatable): accel, gyro, mag, "
@@ -84,6 +88,9 @@ def _cmd_plant(args: argparse.Namespace) -> int:
         rates.check()
         if args.spin_us is not None and not 0 <= args.spin_us <= 1e6:
             raise ValueError(f"--spin-us must be 0 to 1e6 microseconds, got {args.spin_us!r}")
+        if args.control_port is not None and not 1 <= args.control_port <= 65535:
+            raise ValueError(f"--control-port must be a UDP port 1-65535, got "
+                             f"{args.control_port!r}")
         for name in ("actuator_timeout", "resend_timeout"):
             value = getattr(args, name)
             if not (value > 0 and value < 1e6):
@@ -103,6 +110,7 @@ def _cmd_plant(args: argparse.Namespace) -> int:
                        duration_s=args.duration, run_dir=run_dir,
                        actuator_timeout_s=args.actuator_timeout,
                        resend_timeout_s=args.resend_timeout,
+                       control_port=args.control_port,
                        spin_s=lockstep_spin_s(args.spin_us, 2000.0) if args.lockstep else 0.0)
     try:
         server = PlantServer(plant, cfg)
@@ -125,8 +133,8 @@ def _cmd_plant(args: argparse.Namespace) -> int:
              run_dir)
     reason = server.run()
     log.info("plant stopped at t=%.3f s: %s (%d frames, %d bad datagrams, %d rejected, "
-             "%d resent)", plant.time_s, reason, plant.status.frames,
-             server.link.counters.bad_frames, server.rejected, server.resends)
+             "%d resent) %d foreign", plant.time_s, reason, plant.status.frames,
+             server.link.counters.bad_frames, server.rejected, server.resends, server.foreign)
     return 0
 
 

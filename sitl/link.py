@@ -142,8 +142,9 @@ class UdpLink:
         """Send one or several messages in a single datagram."""
         self.send_bytes(b"".join(m.pack(self.mav) for m in msgs), addr)
 
-    def wait(self, timeout_s: float, spin_until: float = -math.inf) -> bool:
-        """Block until a datagram is readable or the timeout passes.
+    def wait(self, timeout_s: float, spin_until: float = -math.inf, also=()) -> bool:
+        """Block until a datagram is readable (here or on the links ``also``) or the
+        timeout passes.
 
         Until ``spin_until`` (``time.monotonic()``) it polls instead of blocking: a
         process blocked in ``select`` takes 50-100 µs to wake up on a VM, about as long
@@ -151,7 +152,7 @@ class UdpLink:
         cost 5 % of the lockstep rate, and the scheduler preempts a polling process for
         a woken one anyway.)
         """
-        sock = [self.sock]
+        sock = [self.sock, *(link.sock for link in also)]
         now = time.monotonic()
         if now < spin_until:
             deadline = now + timeout_s

@@ -21,8 +21,19 @@ Clock modes:
 
 The plant is its own MAVLink component (system 1 + instance, component
 :data:`COMPONENT_ID`): SIM_* parameters over the PARAM protocol and
-MAV_CMD_INJECT_FAILURE over the command protocol, reachable directly or
-routed through the autopilot.
+MAV_CMD_INJECT_FAILURE over the command protocol, routed through the autopilot
+or sent to the explicit control port (``control_port``).
+
+The plant binds to one autopilot.  It associates with the first address whose
+HEARTBEAT (not a ground station's) or HIL_ACTUATOR_CONTROLS comes from the
+expected system and component: system 1 + instance, component 1
+(MAV_COMP_ID_AUTOPILOT1).  From then on only that address drives the motors and
+gets the sensor frames; what anyone else sends to the HIL port is ignored and
+counted (SIM_RX_FOREIGN).  Parameters and commands on the HIL port are served
+only from the associated address (the autopilot routes a ground station's there,
+with the ground station's ids).  A new address with the autopilot's ids takes
+over only after the associated one has been silent for ``peer_timeout_s`` (a
+restarted autopilot), and the change is logged.
 """
 
 from __future__ import annotations
@@ -48,6 +59,8 @@ from .truthlog import TruthLog
 log = logging.getLogger(__name__)
 
 COMPONENT_ID = mavlink.MAV_COMP_ID_USER1        # 25: the simulator's own component
+AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1   # 1: the only component obeyed
+MAX_FOREIGN_LOGGED = 16         # distinct foreign senders logged (then only counted)
 HIL_PORT = 4560
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 LOCKSTEP_FLAG = 1                               # HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
@@ -71,6 +84,7 @@ class ServerConfig:
     actuator_timeout_s: float = 0.5  # real time: motors to zero when the autopilot is silent
     resend_timeout_s: float = 0.05   # lockstep: resend an unanswered frame
     peer_timeout_s: float = 0.5      # a silent autopilot may be replaced by a new one
+    control_port: int | None = None  # SIM_* parameters and commands from any local tool
     duration_s: float = math.inf     # simulated seconds to run (tests, scenarios)
     # lockstep: poll for the answer this long after sending a frame before blocking (a
     # blocked process wakes up 50-100 µs late on a VM); 0 blocks at once
@@ -86,6 +100,14 @@ class PlantServer:
         self.cfg = cfg
         self.link = UdpLink(cfg.host, cfg.port, cfg.system_id, COMPONENT_ID)
         self.mav = self.link.mav
+        self.control = None               # the explicit control port's link
+        if cfg.control_port is not None:
+            try:
+                self.control = UdpLink(cfg.host, cfg.control_port, cfg.system_id, COMPONENT_ID)
+            except OSError:
+                self.link.close()
+                raise
+        self._also = (self.control,) if self.control is not None else ()
         self.peer = None                  # the autopilot's address
         self.u_cmd = np.zeros(4)          # last commands, V (for the log)
         self.controls = [0.0] * 4
@@ -96,6 +118,8 @@ class PlantServer:
         self._sent_at = -math.inf         # lockstep: when the current frame was last sent
         self.resends = 0
         self.rejected = 0
+        self.foreign = 0                  # messages from others than the associated autopilot
+        self._foreign_logged: set = set()
         self._spin_backoff = 0            # frames left without polling (see _run_lockstep)
         self.running = True
         self.params = SimParams(plant, self._counters)
@@ -106,8 +130,9 @@ class PlantServer:
 
     # --- counters exposed as parameters ------------------------------------------------
     def _counters(self) -> dict:
-        return {"SIM_RX_BAD": self.link.counters.bad_frames, "SIM_RX_DROP": self.rejected,
-                "SIM_RESEND": self.resends}
+        bad = self.link.counters.bad_frames + sum(c.counters.bad_frames for c in self._also)
+        return {"SIM_RX_BAD": bad, "SIM_RX_DROP": self.rejected, "SIM_RESEND": self.resends,
+                "SIM_RX_FOREIGN": self.foreign}
 
     def stop(self, *_args) -> None:
         self.running = False
@@ -196,28 +221,59 @@ class PlantServer:
             int(round(current * 100)), max(used_mAh, 0), -1, int(round(soc * 100)))
 
     # --- incoming ------------------------------------------------------------------------
-    def _handle(self, msg, addr) -> None:
+    def _handle(self, msg, addr, via=None) -> None:
+        via = via or self.link
+        kind = msg.get_type()
+        if via is not self.link:              # the control port: parameters and commands
+            self._serve(msg, addr, via)
+            return
         if addr == self.peer:
             self.last_peer_wall = time.monotonic()
-        kind = msg.get_type()
-        if kind == "HIL_ACTUATOR_CONTROLS":
-            self._on_actuators(msg, addr)
-        elif kind == "HEARTBEAT":
-            # Fixed: a restarted autopilot (new address) used to be ignored for good once a
-            # peer was known, so lockstep hung waiting for the dead one.  A heartbeat from a
-            # new non-GCS sender now takes over once the current peer has been silent for
-            # peer_timeout_s (a GCS or tool talking to the plant directly never does).
-            if msg.get_srcComponent() != COMPONENT_ID and msg.type != mavlink.MAV_TYPE_GCS and (
-                    self.peer is None
-                    or time.monotonic() - self.last_peer_wall > self.cfg.peer_timeout_s):
+            if kind == "HIL_ACTUATOR_CONTROLS":
+                if self._from_autopilot(msg):
+                    self._on_actuators(msg, addr)
+                else:
+                    self._foreign(msg, addr)
+            elif kind != "HEARTBEAT":
+                self._serve(msg, addr, via)
+            return
+        # Not the associated autopilot: a candidate only with the autopilot's ids, and only
+        # when there is no autopilot yet or it has been silent (restarted).
+        free = self.peer is None or \
+            time.monotonic() - self.last_peer_wall > self.cfg.peer_timeout_s
+        if free and self._from_autopilot(msg):
+            if kind == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS:
                 self._set_peer(addr)
-        elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+                return
+            if kind == "HIL_ACTUATOR_CONTROLS":
+                self._on_actuators(msg, addr)      # associates if it answers this frame
+                return
+        self._foreign(msg, addr)
+
+    def _from_autopilot(self, msg) -> bool:
+        return (msg.get_srcSystem() == self.cfg.system_id
+                and msg.get_srcComponent() == AUTOPILOT_COMPONENT)
+
+    def _foreign(self, msg, addr) -> None:
+        self.foreign += 1
+        if addr not in self._foreign_logged and len(self._foreign_logged) < MAX_FOREIGN_LOGGED:
+            self._foreign_logged.add(addr)
+            log.warning("ignoring %s from %s:%d (system %d, component %d): not the associated "
+                        "autopilot %s (system %d, component %d)", msg.get_type(), addr[0],
+                        addr[1], msg.get_srcSystem(), msg.get_srcComponent(),
+                        "%s:%d" % self.peer if self.peer else "(none yet)",
+                        self.cfg.system_id, AUTOPILOT_COMPONENT)
+
+    def _serve(self, msg, addr, via) -> None:
+        """Parameters and commands for the plant's component."""
+        kind = msg.get_type()
+        if kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             if self._for_us(msg):
-                self._on_param(msg, addr)
+                self._on_param(msg, addr, via)
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
             if self._for_us(msg, broadcast_ok=msg.command in (
                     mavlink.MAV_CMD_INJECT_FAILURE, MAV_CMD_SIM_PLACE)):
-                self._on_command(msg, addr)
+                self._on_command(msg, addr, via)
 
     def _for_us(self, msg, broadcast_ok: bool = True) -> bool:
         ts = getattr(msg, "target_system", 0)
@@ -228,7 +284,12 @@ class PlantServer:
 
     def _set_peer(self, addr) -> None:
         if addr != self.peer:
-            log.info("autopilot at %s:%d", addr[0], addr[1])
+            if self.peer is None:
+                log.info("autopilot at %s:%d", addr[0], addr[1])
+            else:
+                log.warning("autopilot at %s:%d (re-associated: %s:%d silent for %.2f s)",
+                            addr[0], addr[1], self.peer[0], self.peer[1],
+                            time.monotonic() - self.last_peer_wall)
             self.peer = addr
             self.last_peer_wall = time.monotonic()
             if self._frame_bytes:
@@ -254,21 +315,21 @@ class PlantServer:
         self.armed = bool(msg.mode & ARMED_FLAG)
         self.last_actuator_wall = time.monotonic()
 
-    def _on_param(self, msg, addr) -> None:
+    def _on_param(self, msg, addr, via) -> None:
         kind = msg.get_type()
         names = self.params.names()
         if kind == "PARAM_REQUEST_LIST":
             for i, name in enumerate(names):
-                self._send_param(name, i, addr)
+                self._send_param(name, i, addr, via)
             return
         if kind == "PARAM_REQUEST_READ":
             if msg.param_index >= 0:
                 if msg.param_index < len(names):
-                    self._send_param(names[msg.param_index], msg.param_index, addr)
+                    self._send_param(names[msg.param_index], msg.param_index, addr, via)
                 return
             name = _param_name(msg.param_id)
             if name in BY_NAME:
-                self._send_param(name, names.index(name), addr)
+                self._send_param(name, names.index(name), addr, via)
             return
         name = _param_name(msg.param_id)               # PARAM_SET
         if name not in BY_NAME:
@@ -276,16 +337,16 @@ class PlantServer:
         ok, reason = self.params.set(name, float(msg.param_value))
         if not ok:
             log.warning("PARAM_SET refused: %s", reason)
-            self.link.send([self.mav.statustext_encode(mavlink.MAV_SEVERITY_WARNING,
-                                                       f"sim: {reason}"[:50].encode())], addr)
-        self._send_param(name, names.index(name), addr)   # always answer with the value in force
+            via.send([self.mav.statustext_encode(mavlink.MAV_SEVERITY_WARNING,
+                                                 f"sim: {reason}"[:50].encode())], addr)
+        self._send_param(name, names.index(name), addr, via)   # the value in force
 
-    def _send_param(self, name: str, index: int, addr) -> None:
-        self.link.send([self.mav.param_value_encode(
+    def _send_param(self, name: str, index: int, addr, via) -> None:
+        via.send([self.mav.param_value_encode(
             name.encode(), self.params.get(name), mavlink.MAV_PARAM_TYPE_REAL32,
             len(self.params.names()), index)], addr)
 
-    def _on_command(self, msg, addr) -> None:
+    def _on_command(self, msg, addr, via) -> None:
         cmd = msg.command
         if cmd == mavlink.MAV_CMD_INJECT_FAILURE:
             result = self._inject_failure(msg.param1, msg.param2, msg.param3)
@@ -295,7 +356,7 @@ class PlantServer:
             result = self._place(msg)
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
-        self.link.send([self.mav.command_ack_encode(
+        via.send([self.mav.command_ack_encode(
             cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())], addr)
 
     def _inject_failure(self, unit, kind, instance) -> int:
@@ -347,10 +408,13 @@ class PlantServer:
 
     # --- loop ------------------------------------------------------------------------------
     def _poll(self, timeout_s: float, spin_until: float = -math.inf) -> None:
-        if self.link.wait(timeout_s, spin_until):
-            for msg, addr in self.link.receive():
+        if self.link.wait(timeout_s, spin_until, self._also):
+            received = self.link.receive()
+            for link in self._also:
+                received += [(msg, addr, link) for msg, addr in link.receive()]
+            for msg, addr, *via in received:
                 try:
-                    self._handle(msg, addr)
+                    self._handle(msg, addr, *via)
                 except Exception:         # noqa: BLE001 - never die on a peer's input
                     # Fixed: a message that made a handler raise (e.g. a field the handler
                     # did not expect) stopped the plant; it is now dropped and counted.
@@ -379,6 +443,8 @@ class PlantServer:
             if self.truth is not None:
                 self.truth.close()
             self.link.close()
+            for link in self._also:
+                link.close()
 
     def _run_lockstep(self) -> str:
         plant = self.plant

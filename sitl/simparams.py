@@ -62,6 +62,9 @@ PARAMS = [
                                                  "values)", read_only=True),
     SimParam("SIM_RESEND", 0.0, 0.0, 1e12, "-", "lockstep frames resent after a timeout",
              read_only=True),
+    SimParam("SIM_RX_FOREIGN", 0.0, 0.0, 1e12, "-", "messages to the HIL port from others "
+                                                    "than the associated autopilot, ignored",
+             read_only=True),
     SimParam("SIM_PAUSE_AT", -1.0, -1.0, 1e7, "s", "lockstep: hold the simulation at this "
                                                    "simulated time until set to -1, so a "
                                                    "script can change its inputs at an exact "

@@ -151,6 +151,11 @@ class GcsFace:
                            lambda: self.dropped_messages()),
         }
         self.params = ParamRegistry(None, path, counters)
+        # A damaged parameter file: said to every ground station (at start and to each one
+        # first heard later) and to the user of `quadsitl up` (the ready file).
+        self._notices = [f"Params: {text}" for text in self.params.problems]
+        self._notices_due = bool(self._notices)
+        ap.notices.extend(self._notices)
         cm.params = self.params
         self._sync_params()
         self.params.on_change(lambda name, value: self._sync_params())
@@ -219,6 +224,10 @@ class GcsFace:
 
     def on_idle(self) -> None:
         """Called once per loop turn: everything the face does on its own."""
+        if self._notices_due:
+            self._notices_due = False
+            for text in self._notices:
+                self.statustext(M.MAV_SEVERITY_CRITICAL, text)
         if self.param_service._streams:
             self.param_service.tick()
         if self.commander.announcements:
@@ -309,6 +318,8 @@ class GcsFace:
             if src.sysid == self.system_id and src.compid == COMPONENT_ID:
                 self.stats["from_self"] += 1          # our own frames echoed back
                 continue
+            if self._notices and src.sysid not in self.router.systems:
+                self._notices_due = True      # a ground station we had not heard yet
             self.router.learn(src, now)
             here, links, plant = self.router.from_gcs(m, src)
             for other in links:

@@ -30,9 +30,19 @@ Protocol (https://mavlink.io/en/services/parameter.html):
 Values persist in ``<state dir>/instance<N>/params.json`` (state dir:
 ``--state-dir``, else ``$QUADSITL_STATE_DIR``, else
 ``$XDG_STATE_HOME/quadsitl`` = ``~/.local/state/quadsitl``); only values that
-differ from the default are written, atomically, after every accepted change.
+differ from the default are written, atomically (a ``.tmp`` file, flushed to
+disk, renamed over the old one), after every accepted change.
 A stored value that no longer validates (renamed parameter, new range) is
 skipped with a warning naming the file.
+
+Settings are never lost: a file that cannot be read as a JSON object
+(truncated, garbage, empty, a list) is moved aside to
+``params.json.bad-<UTC time>`` before anything is written, and the problem is
+kept in :attr:`ParamRegistry.problems` (the face says it to the ground station
+and ``quadsitl up`` prints it).  A file that cannot be read at all (permissions)
+is never written over: saving stays off for the run.  A ``.tmp`` left by a
+process killed in the middle of a save is removed at load (the file itself is
+whole: the rename is atomic).
 """
 
 from __future__ import annotations
@@ -42,6 +52,7 @@ import logging
 import math
 import os
 import struct
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -148,7 +159,10 @@ class ParamRegistry:
                         if n not in self._sources}
         self._listeners: list[Callable[[str, float], None]] = []
         self.path = Path(path) if path else None
+        self.problems: list[str] = []       # what went wrong with the file, for the user
+        self._save_blocked = False          # the file exists but could not be read
         if self.path is not None:
+            self._remove_stale_tmp()
             self._load()
 
     def _add(self, spec: ParamSpec) -> None:
@@ -217,13 +231,20 @@ class ParamRegistry:
     def save(self) -> None:
         if self.path is None:
             return
+        if self._save_blocked:
+            log.warning("not saving parameters: %s could not be read and is left as it is",
+                        self.path)
+            return
         changed = {n: v for n, v in self._values.items()
                    if v != self._specs[n].typed(self._specs[n].default)
                    and not self._specs[n].readonly}
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = self.path.with_name(self.path.name + ".tmp")
-            tmp.write_text(json.dumps(changed, indent=1, sort_keys=True) + "\n")
+            tmp = self._tmp_path()
+            with open(tmp, "w") as f:
+                f.write(json.dumps(changed, indent=1, sort_keys=True) + "\n")
+                f.flush()
+                os.fsync(f.fileno())        # the data is on disk before the rename
             os.replace(tmp, self.path)
         except OSError as exc:
             log.warning("cannot save parameters to %s: %s", self.path, exc)
@@ -232,16 +253,40 @@ class ParamRegistry:
         """Re-read the persisted values (MAV_CMD_PREFLIGHT_STORAGE read)."""
         self._load()
 
-    def _load(self) -> None:
+    def _tmp_path(self) -> Path:
+        return self.path.with_name(self.path.name + ".tmp")
+
+    def _remove_stale_tmp(self) -> None:
+        tmp = self._tmp_path()
         try:
-            stored = json.loads(self.path.read_text())
+            tmp.unlink()
         except FileNotFoundError:
             return
-        except (OSError, ValueError) as exc:
-            log.warning("ignoring parameter file %s: %s", self.path, exc)
+        except OSError as exc:
+            log.warning("cannot remove the stale %s: %s", tmp, exc)
             return
-        if not isinstance(stored, dict):
-            log.warning("ignoring parameter file %s: not a JSON object", self.path)
+        log.warning("removed %s, left by a save that did not finish (%s is whole)", tmp,
+                    self.path.name)
+
+    def _load(self) -> None:
+        try:
+            raw = self.path.read_bytes()
+        except FileNotFoundError:
+            return
+        except OSError as exc:                   # unreadable: leave it, never write over it
+            self._save_blocked = True
+            self._problem(f"cannot read {self.path} ({exc}); defaults in force, changes "
+                          "are not saved")
+            return
+        try:
+            text = raw.decode("utf-8")
+            stored = json.loads(text)
+            why = None if isinstance(stored, dict) else \
+                f"a JSON {type(stored).__name__}, not an object"
+        except ValueError as exc:
+            why = "empty" if not raw.strip() else f"not JSON ({exc})"
+        if why is not None:
+            self._move_aside(why)
             return
         for name, value in stored.items():
             spec = self._specs.get(name)
@@ -253,6 +298,26 @@ class ParamRegistry:
                 log.warning("%s: skipping %s", self.path, reason)
                 continue
             self._values[name] = spec.typed(value)
+
+    def _move_aside(self, why: str) -> None:
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        bad = self.path.with_name(f"{self.path.name}.bad-{stamp}")
+        k = 1
+        while bad.exists():
+            bad = self.path.with_name(f"{self.path.name}.bad-{stamp}-{k}")
+            k += 1
+        try:
+            os.replace(self.path, bad)
+        except OSError as exc:
+            self._save_blocked = True
+            self._problem(f"{self.path} is {why} and cannot be moved aside ({exc}); "
+                          "defaults in force, changes are not saved")
+            return
+        self._problem(f"{self.path.name} was {why}: kept as {bad.name}, defaults in force")
+
+    def _problem(self, text: str) -> None:
+        log.warning("parameters: %s", text)
+        self.problems.append(text)
 
 
 # --- wire encoding ---------------------------------------------------------------------------

@@ -69,9 +69,12 @@ class PlantProcess:
 
     def __init__(self, run_dir: Path, *args: str, port: int | None = None):
         self.port = port or free_udp_port()
+        # the plant serves parameters and commands from other tools only on this port
+        self.control_port = free_udp_port()
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.args = [sys.executable, "-m", "sitl", "--port", str(self.port),
+                     "--control-port", str(self.control_port),
                      "--run-dir", str(self.run_dir), *map(str, args)]
         self.proc = None
 
@@ -320,7 +323,8 @@ class Responder:
 
 
 class SimClient:
-    """A tool on its own socket addressing the plant's component (params, commands)."""
+    """A tool on its own socket addressing the plant's component (params, commands) on
+    its control port (``PlantProcess.control_port``)."""
 
     def __init__(self, plant_port: int, system_id: int = 255,
                  component_id: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,

@@ -32,7 +32,7 @@ def test_param_service_list_read_set_and_refusals(tmp_path):
     from sitl.simparams import PARAMS
     with PlantProcess(tmp_path, "--lockstep", "--duration", 0.4) as plant:
         r = Responder(plant.port)
-        sim = SimClient(plant.port)
+        sim = SimClient(plant.control_port)
         try:
             r.run(0.2)                                   # the plant now waits at t = 0.2 s
             listed = sim.param_list()
@@ -51,7 +51,7 @@ def test_param_service_list_read_set_and_refusals(tmp_path):
                                               mavlink.MAV_PARAM_TYPE_REAL32))
             unknown = sim._wait_for(lambda m: m.get_type() == "PARAM_VALUE", 0.3)
             # addressed to another component: not ours
-            other = SimClient(plant.port, target_component=mavlink.MAV_COMP_ID_AUTOPILOT1)
+            other = SimClient(plant.control_port, target_component=mavlink.MAV_COMP_ID_AUTOPILOT1)
             other.send(other.mav.param_request_list_encode(1, mavlink.MAV_COMP_ID_AUTOPILOT1))
             foreign = other._wait_for(lambda m: m.get_type() == "PARAM_VALUE", 0.3)
             other.close()
@@ -91,7 +91,7 @@ def test_motor_failure_spins_rotor_1_down_and_gps_failure_drops_the_fix(tmp_path
     t_fail, t_fix, T = 1.0, 2.0, 2.6
     with PlantProcess(tmp_path, "--lockstep", "--duration", T) as plant:
         r = Responder(plant.port, voltage_policy([0.9 * u for u in u_hover]), record=True)
-        sim = SimClient(plant.port)
+        sim = SimClient(plant.control_port)
         try:
             r.run(t_fail)
             motor_off = sim.command_long(mavlink.MAV_CMD_INJECT_FAILURE,
@@ -170,7 +170,7 @@ def test_place_command_and_truth_geodesy_agree_with_the_gps(tmp_path, u_hover):
     home = (47.3977, 8.5456, 488.0)
     with PlantProcess(tmp_path, "--lockstep", "--duration", 0.8, "--home", *home) as plant:
         r = Responder(plant.port, voltage_policy(u_hover), record=True)
-        sim = SimClient(plant.port)
+        sim = SimClient(plant.control_port)
         try:
             r.run(0.0)
             assert sim.param_set("SIM_GPS_NOISE", 0.0).param_value == 0.0
@@ -206,8 +206,8 @@ def test_instance_offsets_port_and_system_id(tmp_path):
     base = free_udp_port()
     with PlantProcess(tmp_path, "--lockstep", "--duration", 0.04, "--instance", 2,
                       port=base) as plant:
-        r = Responder(base + 2, record=True)
-        sim = SimClient(base + 2, target_system=3)
+        r = Responder(base + 2, system_id=3, record=True)
+        sim = SimClient(plant.control_port, target_system=3)
         try:
             r.run(0.0)
             value = sim.param_get("SIM_TIME")

@@ -64,7 +64,8 @@ class Fuzzer:
         self.plant = ("127.0.0.1", plant_port)
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.known_ids = sorted(mavlink.mavlink_map)
-        self.sent = {"garbage": 0, "nonfinite": 0, "random_valid": 0, "stale": 0}
+        self.sent = {"garbage": 0, "nonfinite": 0, "random_valid": 0, "stale": 0,
+                     "nonfinite_own": 0, "nonfinite_stranger": 0}
 
     def close(self) -> None:
         self.stranger.close()
@@ -79,7 +80,8 @@ class Fuzzer:
         full = self._answer(t_us, [1.0] * 4)
         for _ in range(3):
             kind = rng.randrange(9)
-            via = responder.send_bytes if rng.random() < 0.5 else \
+            own = rng.random() < 0.5
+            via = responder.send_bytes if own else \
                 (lambda d: self.stranger.sendto(d, self.plant))
             if kind == 0:      # random bytes, not starting with a MAVLink magic byte
                 data = bytes([rng.choice([b for b in range(256) if b not in (0xFD, 0xFE)])]) + \
@@ -102,6 +104,7 @@ class Fuzzer:
                 bad[rng.randrange(4)] = rng.choice([math.nan, math.inf, -math.inf])
                 data = self._answer(t_us, bad)
                 self.sent["nonfinite"] += 1
+                self.sent["nonfinite_own" if own else "nonfinite_stranger"] += 1
             elif kind == 5:    # this frame's full-power answer with a broken CRC
                 data = bytearray(full)
                 data[-1 - rng.randrange(2)] ^= 1 + rng.randrange(255)
@@ -126,12 +129,13 @@ def test_fuzzed_datagrams_leave_lockstep_running_counted_and_unchanged(tmp_path,
     with PlantProcess(tmp_path, *reference_run["args"], *airborne_args(tmp_path)) as plant:
         fuzz = Fuzzer(plant.port)
         r = Responder(plant.port, feedback_policy(u_hover), hook=fuzz)
-        sim = SimClient(plant.port)
+        sim = SimClient(plant.control_port)
         try:
             r.run(REFERENCE_DURATION_S - 0.1)
             sent = dict(fuzz.sent)          # all of it handled before the plant advanced
             bad = sim.param_get("SIM_RX_BAD")
             dropped = sim.param_get("SIM_RX_DROP")
+            foreign = sim.param_get("SIM_RX_FOREIGN")
             r.run_to_exit(plant)
         finally:
             r.close()
@@ -142,7 +146,10 @@ def test_fuzzed_datagrams_leave_lockstep_running_counted_and_unchanged(tmp_path,
     assert sent["garbage"] > 300 and sent["nonfinite"] > 50 and sent["random_valid"] > 50
     assert r.frames == reference_run["frames"]                   # every frame, in order
     assert bad >= sent["garbage"]                                # each counted at least once
-    assert dropped >= sent["nonfinite"]
+    # non-finite commands from the autopilot's address are rejected; the stranger's (and
+    # its stale, well-formed answers) are ignored as foreign before they are even read
+    assert dropped >= sent["nonfinite_own"]
+    assert foreign >= sent["nonfinite_stranger"] > 10
     assert nonfinite(log) == 0
     # Nothing of it reached the physics: the same bytes as the clean run.
     assert plant.truth_bytes() == reference_run["bytes"]
@@ -154,7 +161,7 @@ def test_fuzzed_datagrams_leave_lockstep_running_counted_and_unchanged(tmp_path,
 def test_bad_frames_and_rejected_commands_are_counted_exactly(tmp_path):
     with PlantProcess(tmp_path, "--lockstep", "--duration", 0.1) as plant:
         r = Responder(plant.port)
-        sim = SimClient(plant.port)
+        sim = SimClient(plant.control_port)
         stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             r.run(0.05)                               # the plant waits at t = 0.052 s
@@ -166,10 +173,13 @@ def test_bad_frames_and_rejected_commands_are_counted_exactly(tmp_path):
                        + [bytes(broken)] * 4                                     # bad CRC
                        + [good[:k] for k in (5, 20, 40)])                        # truncated
             nan = mav.hil_actuator_controls_encode(r.pending, [math.nan] * 16, 0, 1).pack(mav)
-            for data in hostile + [nan, nan]:
+            for data in hostile + [good]:
                 stranger.sendto(data, ("127.0.0.1", plant.port))
+            for data in (nan, nan):       # non-finite commands from the autopilot itself
+                r.send_bytes(data)
             bad = sim.param_get("SIM_RX_BAD")
             dropped = sim.param_get("SIM_RX_DROP")
+            foreign = sim.param_get("SIM_RX_FOREIGN")
             r.run_to_exit(plant)
         finally:
             r.close()
@@ -177,6 +187,7 @@ def test_bad_frames_and_rejected_commands_are_counted_exactly(tmp_path):
             stranger.close()
     assert bad == 5 + 4 + 3                 # one count per bad frame, unknown ids included
     assert dropped == 2
+    assert foreign == 1                     # the stranger's well-formed answer, ignored
     assert exit_counters(plant) == {"frames": 25, "bad": 12, "rejected": 2, "resent": 0}
 
 
@@ -204,7 +215,7 @@ def test_lossy_link_lockstep_recovers_every_frame(tmp_path, u_hover, reference_r
     with PlantProcess(tmp_path, *reference_run["args"], "--resend-timeout", 0.01,
                       *airborne_args(tmp_path)) as plant, \
             LossyProxy(plant.port, loss=0.1, seed=5) as proxy:
-        sim = SimClient(plant.port)
+        sim = SimClient(plant.control_port)
         resends = []
         hook = (lambda resp, t_us: resends.append(sim.param_get("SIM_RESEND"))
                 if t_us == 1_400_000 else None)

@@ -48,7 +48,7 @@ def lockstep_hover(run_dir, policy, duration_s, z_m=-10.0, before=None, at_s=Non
     with PlantProcess(run_dir, "--lockstep", "--seed", seed, "--duration", duration_s,
                       *airborne_args(run_dir, z_m), *extra) as plant:
         r = Responder(plant.port, policy)
-        sim = SimClient(plant.port)
+        sim = SimClient(plant.control_port)
         out = None
         try:
             if before is not None:

@@ -29,7 +29,7 @@ def ground_stream(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("ground_stream")
     with PlantProcess(run_dir, "--lockstep", "--seed", 11, "--duration", DURATION_S) as plant:
         r = Responder(plant.port, record=True)
-        sim = SimClient(plant.port)
+        sim = SimClient(plant.control_port)
         try:
             r.run(1.0)
             echo = sim.param_set("SIM_ACC_NOISE", 0.0)
