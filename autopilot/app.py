@@ -11,6 +11,16 @@ One control step per HIL_SENSOR frame::
 Time is the frame's ``time_usec``, never the wall clock: in lockstep every
 frame is answered (a resent frame, recognised by its ``time_usec``, gets the
 same answer again), so the plant never stalls.
+
+Sensor gaps: a frame whose ``time_usec`` is more than :data:`GAP_FRAMES`
+frame periods after the previous one ends a gap (frames lost, or not sent).
+The estimator is told (it must not extrapolate a stale state: the EKF
+re-initialises position and velocity from the next GPS fix), the control step
+runs with one nominal frame period (its integrators never see the gap), and the
+commander announces it and holds, or descends without position feedback when
+the estimate is not good (:meth:`autopilot.commander.Commander.sensor_gap`).
+For :data:`GAP_RECOVERY_S` of simulated time afterwards SYS_STATUS reports the
+AHRS and the controls as unhealthy.
 """
 
 from __future__ import annotations
@@ -39,6 +49,8 @@ PLANT_PORT = 4560
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 LOCKSTEP = 1
 RPM_TO_RAD_S = math.pi / 30.0
+GAP_FRAMES = 5                  # a time_usec step of more than 5 frame periods is a gap
+GAP_RECOVERY_S = 2.0            # simulated s after a gap reported as degraded
 _ZERO12 = [0.0] * 12
 
 
@@ -87,6 +99,9 @@ class TruthSource:
     def ready(self) -> bool:
         return self.p is not None
 
+    def after_gap(self, gap_s: float) -> None:
+        """Nothing to do: the next ODOMETRY is the truth again."""
+
     def health_reasons(self) -> list[str]:
         return [] if self.ready() else ["no truth from the plant yet"]
 
@@ -112,6 +127,9 @@ class EkfSource:
 
     def ready(self) -> bool:
         return bool(self.est.health().converged)
+
+    def after_gap(self, gap_s: float) -> None:
+        self.est.reset_after_gap(gap_s)
 
     def health_reasons(self) -> list[str]:
         return list(self.est.health().reasons)
@@ -139,6 +157,10 @@ class Autopilot:
         self.last_answer = b""
         self.frames = 0
         self.duplicates = 0
+        self.frame_period_us = None       # the plant's frame period (smallest step seen)
+        self.sensor_gaps = 0              # gaps detected (see the module docstring)
+        self.gap_s = 0.0                  # length of the last one, s
+        self.gap_end_s = -math.inf        # simulated time it ended
         self.rejected = 0
         self.running = True
         self.u = np.zeros(4)
@@ -205,8 +227,16 @@ class Autopilot:
             if t_us == self.last_frame_us:
                 self.hil.sendto(self.last_answer, self.plant_addr)
             return
-        dt = (t_us - self.last_frame_us) * 1e-6 if self.last_frame_us >= 0 else 0.004
+        step_us = t_us - self.last_frame_us if self.last_frame_us >= 0 else None
+        period = self.frame_period_us
+        if step_us is not None and (period is None or step_us < period):
+            self.frame_period_us = period = step_us
+        gap = step_us is not None and step_us > GAP_FRAMES * period
+        # the control step's dt: one frame period across a gap (integrators, filters)
+        dt = 0.004 if step_us is None else (period if gap else step_us) * 1e-6
         self.last_frame_us = t_us
+        if gap:
+            self._on_gap(t_us, step_us)
         self.frames += 1
         if isinstance(self.source, EkfSource):
             self.source.on_sensor(m)
@@ -221,9 +251,26 @@ class Autopilot:
         # act until the next frame, the rotor filter predicts through them
         if not self.use_truth:
             self.rotor_filter.predict(np.minimum(u, self.v_bus), dt)
+        if self._gap_pending:
+            self._gap_pending = False
+            self.commander.sensor_gap(self.gap_s, self.source.ready())
         self.commander.update()
         for hook in list(self.frame_hooks):
             hook(self)
+
+    def _on_gap(self, t_us: int, step_us: int) -> None:
+        self.sensor_gaps += 1
+        self.gap_s = (step_us - self.frame_period_us) * 1e-6
+        self.gap_end_s = t_us * 1e-6
+        log.warning("t=%.3f s: no sensor frames for %.3f s", t_us * 1e-6, self.gap_s)
+        self.source.after_gap(self.gap_s)
+        if not self.use_truth:
+            self.truth.after_gap(self.gap_s)
+        self._gap_pending = True          # the commander acts after this frame's step
+
+    def degraded(self) -> bool:
+        """Within GAP_RECOVERY_S of the end of a sensor gap (simulated time)."""
+        return self.last_frame_us * 1e-6 - self.gap_end_s < GAP_RECOVERY_S
 
     def home(self):
         """(lat_deg, lon_deg, alt_msl_m) of the NED origin, once known."""
@@ -332,3 +379,4 @@ class Autopilot:
     _partner_fast = False
     _spin_until = 0.0
     _rpm_fresh = False
+    _gap_pending = False

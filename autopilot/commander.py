@@ -549,6 +549,24 @@ class Commander:
             self.ap.controller.reset()
             self.announce(SEV_CRITICAL, "Flight terminated: motors off")
 
+    def sensor_gap(self, gap_s: float, estimate_ok: bool) -> None:
+        """Sensor frames were missing for ``gap_s`` (the autopilot saw a time step): said
+        at once; in the air, Hold on a good estimate, else descend in place without
+        position feedback.  A more severe failsafe already in force stays."""
+        if not (self.armed and self.in_air):
+            self.announce(SEV_WARNING, f"Sensor frames missing for {gap_s:.2f} s")
+            return
+        act = Action.HOLD if estimate_ok else Action.LAND_BLIND
+        what = "holding" if estimate_ok else "no good estimate, descending"
+        self.announce(SEV_CRITICAL, f"Sensor frames missing for {gap_s:.2f} s: {what}")
+        if act <= self.failsafe_action:
+            return
+        self.failsafe_action = act
+        if act is Action.HOLD:
+            self._hold()
+        else:
+            self._land(blind=True)
+
     # --- per frame ---------------------------------------------------------------------------
     def update(self) -> None:
         """Called after every control step: events of the flight logic, failsafes."""

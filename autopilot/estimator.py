@@ -482,6 +482,21 @@ class Estimator:
         self._bad: dict[str, int] = {}
         self._gated: dict[str, int] = {}
 
+    def reset_after_gap(self, gap_s: float) -> None:
+        """The sensor frames stopped for ``gap_s`` seconds (the caller saw the time step).
+
+        The IMU propagation across the gap is capped as for any late frame
+        (``imu_dt_max_s``), so position and velocity are stale by up to ``gap_s`` of
+        unobserved motion.  Rather than gate the next fixes against that state (and
+        reset only after ``gps_reset_after_s`` of rejections), horizontal and vertical
+        position and velocity are re-initialised from the next GPS fix, as at the first
+        one; attitude and biases are kept (the gyro drift over a few seconds is small).
+        """
+        if gap_s > 0.0:
+            self._rej_since["gps_h"] = -math.inf
+            self._rej_since["gps_d"] = -math.inf
+            self._gps_pending.clear()          # fixes measured before the gap
+
     def set_home(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
         """Set the NED origin (lat, lon in degrees, alt m MSL); shifts an estimate already made."""
         vals = (float(lat_deg), float(lon_deg), float(alt_m))

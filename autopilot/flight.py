@@ -839,6 +839,11 @@ class FlightLogic:
         if self.step is None and self.in_air:
             self.step = HoldStep()                 # nothing left to do: hold here
         if self.step is not None:
+            # Fixed: a landing left for another step (Position after a Return's descent)
+            # kept the phase LAND, so the vehicle reported LANDING and every later Hold or
+            # Return failsafe was dropped as "already landing"; a LandStep sets it again.
+            if self.phase is Phase.LAND:
+                self.phase = Phase.AIRBORNE
             self.step.start(self, state)
             self.step.started = True
 

@@ -34,6 +34,12 @@ only from the associated address (the autopilot routes a ground station's there,
 with the ground station's ids).  A new address with the autopilot's ids takes
 over only after the associated one has been silent for ``peer_timeout_s`` (a
 restarted autopilot), and the change is logged.
+
+A sensor gap on demand (``SIM_DROP_FOR`` = d s): for d simulated seconds from
+the write the plant sends no frames.  In lockstep it advances without waiting
+for answers, and the autopilot's silence counts on the simulated clock: the
+motors hold the last command for ``actuator_timeout_s`` simulated seconds, then
+get zero, as in real time on the wall clock.
 """
 
 from __future__ import annotations
@@ -119,6 +125,8 @@ class PlantServer:
         self.resends = 0
         self.rejected = 0
         self.foreign = 0                  # messages from others than the associated autopilot
+        self._drop_until_us = -1          # SIM_DROP_FOR: no frames sent before this time
+        self._answer_t_us = 0             # simulated time of the last accepted answer
         self._foreign_logged: set = set()
         self._spin_backoff = 0            # frames left without polling (see _run_lockstep)
         self.running = True
@@ -311,6 +319,7 @@ class PlantServer:
         # lockstep check, so a stale or stray sender could steal the link in lockstep.
         self._set_peer(addr)
         self.answered_us = t_us
+        self._answer_t_us = self.plant.time_us
         self.controls = [float(c) for c in controls]
         self.armed = bool(msg.mode & ARMED_FLAG)
         self.last_actuator_wall = time.monotonic()
@@ -326,20 +335,36 @@ class PlantServer:
             if msg.param_index >= 0:
                 if msg.param_index < len(names):
                     self._send_param(names[msg.param_index], msg.param_index, addr, via)
+                else:
+                    self._unknown_param(msg, "", msg.param_index, addr, via)
                 return
             name = _param_name(msg.param_id)
             if name in BY_NAME:
                 self._send_param(name, names.index(name), addr, via)
+            else:
+                self._unknown_param(msg, name, -1, addr, via)
             return
         name = _param_name(msg.param_id)               # PARAM_SET
         if name not in BY_NAME:
-            return                                      # the spec: unknown names are ignored
+            self._unknown_param(msg, name, -1, addr, via)
+            return
         ok, reason = self.params.set(name, float(msg.param_value))
+        if ok and name == "SIM_DROP_FOR":
+            self._drop_until_us = self.plant.time_us + round(float(msg.param_value) * 1e6)
         if not ok:
             log.warning("PARAM_SET refused: %s", reason)
             via.send([self.mav.statustext_encode(mavlink.MAV_SEVERITY_WARNING,
                                                  f"sim: {reason}"[:50].encode())], addr)
         self._send_param(name, names.index(name), addr, via)   # the value in force
+
+    def _unknown_param(self, msg, name: str, index: int, addr, via) -> None:
+        """No such SIM_* parameter: PARAM_ERROR to the sender when it asked us alone (to
+        all components, the autopilot may have it)."""
+        if msg.target_component != COMPONENT_ID:
+            return
+        via.send([self.mav.param_error_encode(
+            msg.get_srcSystem(), msg.get_srcComponent(), name.encode("ascii", "replace")[:16],
+            index, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)], addr)
 
     def _send_param(self, name: str, index: int, addr, via) -> None:
         via.send([self.mav.param_value_encode(
@@ -462,6 +487,9 @@ class PlantServer:
                 continue
             self._frame_bytes = self._encode_frame()
             self._sent_at = -math.inf
+            if plant.time_us < self._drop_until_us:
+                self._dropped_frame()
+                continue
             # poll for the answer unless recent answers came too late for it (more
             # lockstep processes than CPUs: polling would only take CPU from the partner)
             spin_s = self.cfg.spin_s if self._spin_backoff == 0 else 0.0
@@ -490,6 +518,16 @@ class PlantServer:
                     self._poll_until(time.monotonic() + lag)
         return "stopped"
 
+    def _dropped_frame(self) -> None:
+        """Lockstep, SIM_DROP_FOR: this frame is not sent and not waited for."""
+        self._poll(0.0)                   # parameters and commands are still served
+        if (self.plant.time_us - self._answer_t_us) * 1e-6 > self.cfg.actuator_timeout_s:
+            self.controls = [0.0] * 4     # the autopilot silent (simulated clock): ESCs stop
+        self._apply_and_advance()
+        speed = self.cfg.speed
+        if speed > 0:                     # paced runs stay paced through the gap
+            self._poll_until(time.monotonic() + self.plant.frame_us * 1e-6 / speed)
+
     def _poll_until(self, deadline: float) -> None:
         while self.running:
             remaining = deadline - time.monotonic()
@@ -506,7 +544,7 @@ class PlantServer:
             if plant.time_us >= self._duration_us:
                 return "duration reached"
             self._frame_bytes = self._encode_frame()
-            if self.peer is not None:
+            if self.peer is not None and plant.time_us >= self._drop_until_us:
                 self.link.send_bytes(self._frame_bytes, self.peer)
             deadline = wall0 + (plant.time_s + plant.frame_us * 1e-6 - t0) / speed
             self._poll_until(deadline)

@@ -69,6 +69,9 @@ PARAMS = [
                                                    "simulated time until set to -1, so a "
                                                    "script can change its inputs at an exact "
                                                    "time"),
+    SimParam("SIM_DROP_FOR", 0.0, 0.0, 600.0, "s", "sensor gap: send no frames for this "
+                                                "long from now (simulated s); the plant "
+                                                "runs on, in lockstep without waiting"),
     SimParam("SIM_TIME", 0.0, 0.0, 1e12, "s", "simulated time", read_only=True),
 ]
 BY_NAME = {p.name: p for p in PARAMS}

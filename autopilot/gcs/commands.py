@@ -17,6 +17,14 @@ clock (wall seconds):
   finishes, then with its final result; one that finishes within the first
   period gets only the final ACK.
 
+Reserved parameters: a parameter the MAVLink definition of the command marks
+"Empty" or "Reserved" must be 0 or NaN (for COMMAND_INT's integer x and y: 0
+or INT32_MAX, "not given"); anything else is DENIED before the command runs,
+with a STATUSTEXT naming the parameter.  QGroundControl sends 0 and MAVSDK NaN
+there, so their commands pass; a value there is a sender's mistake (a command
+meant for a newer definition, or a shifted parameter list), and guessing what
+it meant is worse than saying no.
+
 Handlers take a :class:`Command` (COMMAND_LONG and COMMAND_INT normalised)
 and return an :class:`~autopilot.vehicle_api.Outcome`, an ``(Outcome,
 followup)`` pair (``followup()`` runs after the ACK is sent: REQUEST_MESSAGE
@@ -51,6 +59,35 @@ MAV_RESULT = {
     Result.IN_PROGRESS: mavlink.MAV_RESULT_IN_PROGRESS,
 }
 RESULT_FROM_MAV = {v: k for k, v in MAV_RESULT.items()}
+
+
+def _reserved(command: int) -> tuple:
+    """The 1-based parameters the MAVLink definition of ``command`` marks Empty or
+    Reserved (pymavlink's enum metadata of the dialect in use)."""
+    entry = mavlink.enums["MAV_CMD"].get(command)
+    if entry is None:
+        return ()
+    return tuple(i for i, text in sorted(entry.param.items())
+                 if text.strip().lower().startswith(("empty", "reserved")))
+
+
+RESERVED: dict[int, tuple] = {}
+INT32_MAX = 2 ** 31 - 1
+
+
+def reserved_violation(cmd: "Command") -> str | None:
+    """Why a reserved parameter of ``cmd`` is not 0 or NaN, or None."""
+    idx = RESERVED.get(cmd.command)
+    if idx is None:
+        idx = RESERVED[cmd.command] = _reserved(cmd.command)
+    for i in idx:
+        v = float(cmd.params[i - 1])
+        if cmd.is_int and i in (5, 6):
+            if v not in (0.0, float(INT32_MAX)):
+                return f"{'xy'[i - 5]} = {v:.0f} is reserved (0)"
+        elif v != 0.0 and not math.isnan(v):
+            return f"param{i} = {v!r} is reserved (0 or NaN)"
+    return None
 
 
 def _params_key(params) -> bytes:
@@ -211,6 +248,12 @@ class CommandService:
         if handler is None:
             self.unsupported += 1
             return mavlink.MAV_RESULT_UNSUPPORTED, None, None
+        bad = reserved_violation(cmd)
+        if bad is not None:
+            self.denied += 1
+            self.out.statustext(mavlink.MAV_SEVERITY_WARNING,
+                                f"Command {cmd.command} denied: {bad}")
+            return mavlink.MAV_RESULT_DENIED, None, None
         try:
             out = handler(cmd)
         except BadParam as exc:

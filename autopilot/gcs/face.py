@@ -187,6 +187,7 @@ class GcsFace:
         self._mode_sent = cm.mode
         self._armed_sent = cm.armed
         self._landed_sent = cm.landed_state
+        self._gaps_sent = 0
         self._register_commands()
         self._dispatch = {
             "HEARTBEAT": self.monitor.on_heartbeat,
@@ -242,6 +243,9 @@ class GcsFace:
                 self.broadcast(self.modes.current_mode_msg())
             self._mode_sent, self._armed_sent = cm.mode, cm.armed
             self.broadcast(self.view.heartbeat())
+        if self.ap.sensor_gaps != self._gaps_sent:   # a sensor gap: its SYS_STATUS now
+            self._gaps_sent = self.ap.sensor_gaps
+            self.broadcast(self.view.sys_status())
         if cm.landed_state != self._landed_sent:
             self._landed_sent = cm.landed_state
             self.broadcast(self.view.extended_sys_state())
@@ -327,6 +331,10 @@ class GcsFace:
             if plant and here and m.get_type() in ("COMMAND_LONG", "COMMAND_INT") and \
                     m.command == M.MAV_CMD_INJECT_FAILURE:
                 plant = False                  # we carry it out through the plant ourselves
+            if plant and not here and m.get_type() in ("COMMAND_LONG", "COMMAND_INT") and \
+                    m.command == M.MAV_CMD_INJECT_FAILURE and not self._failure_enabled():
+                plant = False                  # to the plant's component, but switched off
+                self._deny_as(m.target_component, m, src)
             if plant:
                 self.router.to_plant += 1
                 self.ap.hil.sendto(bytes(m.get_msgbuf()), self.ap.plant_addr)
@@ -627,9 +635,22 @@ class GcsFace:
             return Outcome(Result.UNSUPPORTED, "disable floor only: not supported")
         return self._report(fn(bool(action)))
 
+    def _deny_as(self, component: int, m, src) -> None:
+        """COMMAND_ACK DENIED in the name of the plant's ``component`` (we route for it)."""
+        mav = new_mav(self.system_id, component)
+        ack = mav.command_ack_encode(m.command, M.MAV_RESULT_DENIED, 0, 0, src.sysid, src.compid)
+        ack.pack(mav)
+        self.links[src.link].forward(ack, src.addr)
+
+    def _failure_enabled(self) -> bool:
+        return self.params.get("SYS_FAILURE_EN") == 1
+
     def _cmd_inject_failure(self, c):
         for i in (1, 2, 3):
             c.finite(i)
+        if not self._failure_enabled():
+            return self._report(Outcome(Result.DENIED,
+                                        "Failure injection disabled (SYS_FAILURE_EN = 0)"))
         if not self.router.hil_components:
             return Outcome(Result.TEMPORARILY_REJECTED, "plant not connected")
         target = min(self.router.hil_components)

@@ -23,7 +23,11 @@ Protocol (https://mavlink.io/en/services/parameter.html):
 - PARAM_SET: validated (name, type, finite, range, read-only); the value in
   force is always broadcast back as PARAM_VALUE, also when the set was
   refused, so the sender sees its change did not happen (plus a STATUSTEXT
-  saying why).  Integer values are accepted C-cast or byte-wise (they cannot
+  saying why).
+- an unknown name (PARAM_SET or PARAM_REQUEST_READ) or index is answered
+  with PARAM_ERROR (MAV_PARAM_ERROR_DOES_NOT_EXIST, newer MAVLink common) and
+  a STATUSTEXT, as PX4 tells the user of an unknown parameter; a ``SIM_*`` name
+  sent to all components is left to the plant, which has it.  Integer values are accepted C-cast or byte-wise (they cannot
   be confused for values below 2^23); PARAM_VALUE uses the identity's
   encoding.
 
@@ -118,6 +122,10 @@ def _flight_specs() -> tuple[ParamSpec, ...]:
 FACE_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("QS_ARM_VBAT_MIN", REAL32, 10.5, 0.0, 30.0, "V",
               "pre-arm check: least battery bus voltage to arm (Commander.battery_min_v)"),
+    # PX4's name and meaning; PX4 ships it 0, a simulator is where failures are injected
+    ParamSpec("SYS_FAILURE_EN", INT32, 1, 0, 1, "",
+              "failure injection: 1 MAV_CMD_INJECT_FAILURE is carried out (this simulator's "
+              "default), 0 it is DENIED", values=((0, "Disabled"), (1, "Enabled"))),
 )
 
 
@@ -386,13 +394,13 @@ class ParamService:
                 if msg.param_index < len(names):
                     self.out.reply(src, self.value_msg(names[msg.param_index]))
                 else:
-                    self.unknown += 1
+                    self._unknown(msg, src, "", msg.param_index)
                 return
             name = param_name(msg.param_id)
             if name in self.registry:
                 self.out.reply(src, self.value_msg(name))
             else:
-                self.unknown += 1
+                self._unknown(msg, src, name, -1)
         elif kind == "PARAM_SET":
             self._set(msg, src)
 
@@ -400,11 +408,7 @@ class ParamService:
         name = param_name(msg.param_id)
         reg = self.registry
         if name not in reg:
-            # Nothing to echo for a name we do not have (PX4 ignores it too); say so when
-            # it was addressed to us alone (to all components, it may be the plant's).
-            self.unknown += 1
-            if msg.target_component != 0:
-                self.out.statustext(mavlink.MAV_SEVERITY_WARNING, f"Param {name[:16]}: unknown")
+            self._unknown(msg, src, name, -1)
             return
         spec = reg.spec(name)
         value = decode_value(spec, msg.param_value, msg.param_type)
@@ -419,6 +423,18 @@ class ParamService:
             self.out.statustext(mavlink.MAV_SEVERITY_WARNING, f"Param refused: {reason}")
         # Always answer with the value in force, to everyone (spec: broadcast).
         self.out.broadcast(self.value_msg(name))
+
+    def _unknown(self, msg, src, name: str, index: int) -> None:
+        """No such parameter: PARAM_ERROR and a STATUSTEXT to the sender (no PARAM_VALUE:
+        there is no value to echo)."""
+        self.unknown += 1
+        if msg.target_component == 0 and name.startswith("SIM_"):
+            return                     # to all components: the plant's, it answers
+        self.out.reply(src, self.mav.param_error_encode(
+            src.sysid, src.compid, name.encode("ascii", "replace")[:16], index,
+            mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST))
+        what = name[:16] if index < 0 else f"index {index}"
+        self.out.statustext(mavlink.MAV_SEVERITY_WARNING, f"Param {what}: unknown")
 
     def tick(self) -> None:
         """Stream pending PARAM_REQUEST_LIST answers, BATCH per call."""

@@ -14,7 +14,14 @@ only if
 - its signature is right, and only *then*
 - its timestamp is newer than the last one of its stream (link id, system,
   component), or, for a stream not seen yet, at most one minute older than
-  our timestamp.
+  our timestamp, and
+- its timestamp is at most :data:`FUTURE_MARGIN` (30 s) ahead of our own
+  signing clock (the wall clock in signing units).  A validly signed frame
+  dated further ahead (a ground station with a wrong clock, or a frame built to
+  do harm) is refused and moves nothing: had it moved our timestamp, every new
+  stream (a restarted ground station) would have been refused as stale.  With
+  our timestamp never more than 30 s ahead of the wall clock, a new stream
+  dated up to 30 s behind the wall clock is still taken.
 
 The order matters.  pymavlink's own check records the stream's timestamp
 before it compares the signature, so one forged frame with a far-future
@@ -39,6 +46,7 @@ log = logging.getLogger(__name__)
 
 EPOCH_2015_S = 1420070400          # signing timestamps count 10 us units from 2015-01-01
 NEW_STREAM_WINDOW = 6_000_000      # one minute, in 10 us units
+FUTURE_MARGIN = 3_000_000          # 30 s, in 10 us units: half the new-stream window
 ALLOWED_UNSIGNED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
 MAX_STREAMS = 4096
 
@@ -75,7 +83,9 @@ class SigningVerifier:
         self.key = bytes(key)
         self.streams: dict[tuple, int] = {}
         self.timestamp = now_timestamp()
-        self.counts = {"unsigned": 0, "bad_signature": 0, "replay": 0, "stale": 0, "ok": 0}
+        self.counts = {"unsigned": 0, "bad_signature": 0, "replay": 0, "stale": 0, "future": 0,
+                       "ok": 0}
+        self.clock = now_timestamp        # our signing clock (injected in tests)
 
     def check(self, msg) -> str | None:
         """None if ``msg`` is accepted, else the reason it is rejected."""
@@ -93,6 +103,8 @@ class SigningVerifier:
         link_id = buf[-13]
         ts = int.from_bytes(bytes(buf[-12:-6]), "little")
         stream = (link_id, msg.get_srcSystem(), msg.get_srcComponent())
+        if ts > self.clock() + FUTURE_MARGIN:
+            return self._reject("future")            # nothing recorded: the clock stays
         last = self.streams.get(stream)
         if last is not None and ts <= last:
             return self._reject("replay")

@@ -186,7 +186,7 @@ class VehicleView:
     def sys_status(self):
         ap, cm = self.ap, self.commander
         health = self._sensor_health()
-        if self.ready():
+        if self.ready() and not ap.degraded():      # not just after a sensor gap
             health |= M.MAV_SYS_STATUS_AHRS | self.CONTROLS
         remaining = self.battery_remaining()
         crit = float(self.params.get("BAT_CRIT_THR")) * 100 if self.params is not None else 7.0
