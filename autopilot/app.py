@@ -102,6 +102,9 @@ class TruthSource:
     def after_gap(self, gap_s: float) -> None:
         """Nothing to do: the next ODOMETRY is the truth again."""
 
+    def attitude_ok(self) -> bool:
+        return self.ready()
+
     def health_reasons(self) -> list[str]:
         return [] if self.ready() else ["no truth from the plant yet"]
 
@@ -130,6 +133,9 @@ class EkfSource:
 
     def after_gap(self, gap_s: float) -> None:
         self.est.reset_after_gap(gap_s)
+
+    def attitude_ok(self) -> bool:
+        return bool(self.est.health().attitude_ok)
 
     def health_reasons(self) -> list[str]:
         return list(self.est.health().reasons)
@@ -253,7 +259,12 @@ class Autopilot:
             self.rotor_filter.predict(np.minimum(u, self.v_bus), dt)
         if self._gap_pending:
             self._gap_pending = False
-            self.commander.sensor_gap(self.gap_s, self.source.ready())
+            # a good estimate after a gap: the attitude (kept across it) and, for the EKF,
+            # a 3D fix to re-initialise position and velocity from (GPS is always stale
+            # at this frame, so the EKF's own position check cannot pass yet)
+            good = self.source.attitude_ok() and (
+                self.use_truth or (self.gps_fix_type or 0) >= 3)
+            self.commander.sensor_gap(self.gap_s, good)
         self.commander.update()
         for hook in list(self.frame_hooks):
             hook(self)

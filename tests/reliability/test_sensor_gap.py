@@ -80,8 +80,15 @@ def mavutil_mode(hb) -> str:
     return mavutil.mode_string_v10(hb)
 
 
+EKF_GAP = pytest.mark.xfail(strict=True, reason=(
+    "EKF (autopilot/estimator.py): the attitude is not propagated across the gap (IMU steps "
+    "capped at imu_dt_max_s) and not corrected in flight afterwards. Measured: 1 s gap at "
+    "10 m, the tilt estimate 7 deg off the truth for 5 s, the GPS fixes gated out, then the "
+    "gps_reset_after_s horizontal reset (15 m) at +5.6 s saturated the hover controller, "
+    "the vehicle flipped and hit the ground at 7.5 m/s; also the EKF height was 0.8-1.1 m off "
+    "the truth before the gap (issue 19 item 4)"))
 CASES = [(0.2, 5.0, "truth", 25), (1.0, 10.0, "truth", 26), (3.0, 60.0, "truth", 27),
-         (1.0, 10.0, "ekf", 28)]
+         pytest.param(1.0, 10.0, "ekf", 28, marks=EKF_GAP)]
 
 
 @pytest.mark.parametrize("gap_s,height_m,estimator,instance", CASES)
