@@ -8,7 +8,8 @@ frames cycle through every message id of the dialect (random payload, random sou
 and target ids, so some claim to be the vehicle itself).  Afterwards::
 
     crashes            processes that died (0 expected)
-    heartbeat          mean and range of 10 HEARTBEAT intervals (1 Hz expected)
+    heartbeat          mean and range of 10 HEARTBEAT intervals, from 1 s after the
+                       flood (1 Hz expected)
     command round trip p50 / p99 over 200 COMMAND_LONGs (COMMAND_ACK back)
     altitude           before and after (the hover holds unless a failsafe acted)
     failsafes taken    the autopilot's failsafe announcements meanwhile (a flood that
@@ -214,6 +215,9 @@ def run(n_random: int, n_frames: int, rate: float, lockstep: bool, instance: int
         sent, seconds = fuzz([("127.0.0.1", p) for p in ports], n_random, n_frames, rate,
                              tick=v.beat)
         crashed = not v.children_alive()
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end and not crashed:
+            v.recv("HEARTBEAT", 0.2)           # 1 s to work off what the flood left queued
         intervals = heartbeat_intervals(v) if not crashed else []
         rtts = [v.command_rtt(31999) for _ in range(n_commands)] if not crashed else []
         pos = v.recv("GLOBAL_POSITION_INT") if not crashed else None

@@ -123,6 +123,7 @@ def test_sim_controls_only_through_the_autopilot_or_the_control_port(tmp_path):
             t.say_hello = False
         try:
             pump([ap], 5.0, until=lambda: len(ap.frames) >= 5)
+            ap.answer = False             # the plant now waits (lockstep) and serves the tools
             for t in (tool_hil, tool_ctl):
                 t.send(t.mav.param_set_encode(1, 25, b"SIM_WIND_SPD", 9.0,
                                               M.MAV_PARAM_TYPE_REAL32))
@@ -133,6 +134,8 @@ def test_sim_controls_only_through_the_autopilot_or_the_control_port(tmp_path):
                  until=lambda: len([m for m in tool_ctl.other
                                     if m.get_type() == "COMMAND_ACK"]) >= 1)
             pump([ap, tool_hil, tool_ctl], 0.3)            # whatever else would come back
+            ap.answer = True
+            ap.actuators(ap.frames[-1])                    # answer the frame it waits on
             pump([ap], 60.0, until=lambda: plant.proc.poll() is not None)
         finally:
             for p in (ap, tool_hil, tool_ctl):

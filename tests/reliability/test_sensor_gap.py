@@ -121,7 +121,9 @@ def test_sensor_gap_in_hover_is_caught_and_flown_safely(tmp_path, gap_s, height_
         assert np.any(off)
         for j in range(1, 5):
             assert np.all(truth[f"u{j}_cmd_V"][off] == 0.0)
-        assert fall_m > 0.5                                  # it did come down
+        # it did come down: the truth-estimator hover holds its height to millimetres, the
+        # rotors spin down over the first tenths of a second of the cut
+        assert fall_m > 0.1
     # ... and ends in hover again: climbing or sinking less than 0.3 m/s in the last 2 s
     end = t > t_resume + 6.0
     assert np.all(np.abs(truth["v_d_m_s"][end]) < 0.3)
