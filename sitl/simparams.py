@@ -78,10 +78,16 @@ PARAMS = [
                                                  "values)", read_only=True),
     SimParam("SIM_RESEND", 0.0, 0.0, 1e12, "-", "lockstep frames resent after a timeout",
              read_only=True),
+    SimParam("SIM_RX_FOREIGN", 0.0, 0.0, 1e12, "-", "messages to the HIL port from others "
+                                                    "than the associated autopilot, ignored",
+             read_only=True),
     SimParam("SIM_PAUSE_AT", -1.0, -1.0, 1e7, "s", "lockstep: hold the simulation at this "
                                                    "simulated time until set to -1, so a "
                                                    "script can change its inputs at an exact "
                                                    "time"),
+    SimParam("SIM_DROP_FOR", 0.0, 0.0, 600.0, "s", "sensor gap: send no frames for this "
+                                                "long from now (simulated s); the plant "
+                                                "runs on, in lockstep without waiting"),
     SimParam("SIM_TIME", 0.0, 0.0, 1e12, "s", "simulated time", read_only=True),
 ]
 BY_NAME = {p.name: p for p in PARAMS}

@@ -151,6 +151,11 @@ class GcsFace:
                            lambda: self.dropped_messages()),
         }
         self.params = ParamRegistry(None, path, counters)
+        # A damaged parameter file: said to every ground station (at start and to each one
+        # first heard later) and to the user of `quadsitl up` (the ready file).
+        self._notices = [f"Params: {text}" for text in self.params.problems]
+        self._notices_due = bool(self._notices)
+        ap.notices.extend(self._notices)
         cm.params = self.params
         self._sync_params()
         self.params.on_change(lambda name, value: self._sync_params())
@@ -182,6 +187,7 @@ class GcsFace:
         self._mode_sent = cm.mode
         self._armed_sent = cm.armed
         self._landed_sent = cm.landed_state
+        self._gaps_sent = 0
         self._register_commands()
         self._dispatch = {
             "HEARTBEAT": self.monitor.on_heartbeat,
@@ -219,6 +225,10 @@ class GcsFace:
 
     def on_idle(self) -> None:
         """Called once per loop turn: everything the face does on its own."""
+        if self._notices_due:
+            self._notices_due = False
+            for text in self._notices:
+                self.statustext(M.MAV_SEVERITY_CRITICAL, text)
         if self.param_service._streams:
             self.param_service.tick()
         if self.commander.announcements:
@@ -233,6 +243,9 @@ class GcsFace:
                 self.broadcast(self.modes.current_mode_msg())
             self._mode_sent, self._armed_sent = cm.mode, cm.armed
             self.broadcast(self.view.heartbeat())
+        if self.ap.sensor_gaps != self._gaps_sent:   # a sensor gap: its SYS_STATUS now
+            self._gaps_sent = self.ap.sensor_gaps
+            self.broadcast(self.view.sys_status())
         if cm.landed_state != self._landed_sent:
             self._landed_sent = cm.landed_state
             self.broadcast(self.view.extended_sys_state())
@@ -324,6 +337,8 @@ class GcsFace:
             if src.sysid == self.system_id and src.compid == COMPONENT_ID:
                 self.stats["from_self"] += 1          # our own frames echoed back
                 continue
+            if self._notices and src.sysid not in self.router.systems:
+                self._notices_due = True      # a ground station we had not heard yet
             self.router.learn(src, now)
             here, links, plant = self.router.from_gcs(m, src)
             for other in links:
@@ -331,6 +346,10 @@ class GcsFace:
             if plant and here and m.get_type() in ("COMMAND_LONG", "COMMAND_INT") and \
                     m.command == M.MAV_CMD_INJECT_FAILURE:
                 plant = False                  # we carry it out through the plant ourselves
+            if plant and not here and m.get_type() in ("COMMAND_LONG", "COMMAND_INT") and \
+                    m.command == M.MAV_CMD_INJECT_FAILURE and not self._failure_enabled():
+                plant = False                  # to the plant's component, but switched off
+                self._deny_as(m.target_component, m, src)
             if plant:
                 self.router.to_plant += 1
                 self.ap.hil.sendto(bytes(m.get_msgbuf()), self.ap.plant_addr)
@@ -631,9 +650,22 @@ class GcsFace:
             return Outcome(Result.UNSUPPORTED, "disable floor only: not supported")
         return self._report(fn(bool(action)))
 
+    def _deny_as(self, component: int, m, src) -> None:
+        """COMMAND_ACK DENIED in the name of the plant's ``component`` (we route for it)."""
+        mav = new_mav(self.system_id, component)
+        ack = mav.command_ack_encode(m.command, M.MAV_RESULT_DENIED, 0, 0, src.sysid, src.compid)
+        ack.pack(mav)
+        self.links[src.link].forward(ack, src.addr)
+
+    def _failure_enabled(self) -> bool:
+        return self.params.get("SYS_FAILURE_EN") == 1
+
     def _cmd_inject_failure(self, c):
         for i in (1, 2, 3):
             c.finite(i)
+        if not self._failure_enabled():
+            return self._report(Outcome(Result.DENIED,
+                                        "Failure injection disabled (SYS_FAILURE_EN = 0)"))
         if not self.router.hil_components:
             return Outcome(Result.TEMPORARILY_REJECTED, "plant not connected")
         target = min(self.router.hil_components)

@@ -221,7 +221,7 @@ class VehicleView:
     def sys_status(self):
         ap, cm = self.ap, self.commander
         health = self._sensor_health()
-        if self.ready():
+        if self.ready() and not ap.degraded():      # not just after a sensor gap
             health |= M.MAV_SYS_STATUS_AHRS | self.CONTROLS
         remaining = self.battery_remaining()
         frac = getattr(ap, "battery_fraction", None)
