@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .frames import dcm_from_quat
+from .frames import dcm_from_quat, dcm_from_quat_unit
 from .powertrain import bus_voltage, motor
 from .rotor import rotor_loads, rotor_loads_simple
 
@@ -115,6 +115,10 @@ class Constants(NamedTuple):
     # the motors still act.  Only for the invariant checks: set it with
     # ``c._replace(aero_off=True)``.
     aero_off: bool = False
+    # Form of the quaternion-to-matrix formula: 0 the homogeneous (w² + x² - y² - z², ...)
+    # form, 1 the 1 - 2(y² + z²) form.  Equal for a unit q up to round-off; only for the
+    # check that a trajectory does not depend on it (docs/model.md §7.17).
+    dcm_form: int = 0
 
 
 def rotor_positions(arm: float, hub_height: float, configuration: str) -> np.ndarray:
@@ -234,7 +238,10 @@ def derivative(x, u, c, env, warm, aux, record):
     """
     dx = np.zeros(N_STATE)
     q0, q1, q2, q3 = x[X_Q], x[X_Q + 1], x[X_Q + 2], x[X_Q + 3]
-    R = dcm_from_quat(q0, q1, q2, q3)
+    if c.dcm_form == 1:
+        R = dcm_from_quat_unit(q0, q1, q2, q3)
+    else:
+        R = dcm_from_quat(q0, q1, q2, q3)
     p, qr, r = x[X_W], x[X_W + 1], x[X_W + 2]
     rho = env[ENV_RHO]
     v_bus = env[ENV_VBUS]

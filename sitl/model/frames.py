@@ -34,6 +34,27 @@ def dcm_from_quat(q0, q1, q2, q3):
     return R
 
 
+@njit(cache=True)
+def dcm_from_quat_unit(q0, q1, q2, q3):
+    """R_ib in the 1 - 2(y² + z²) form, which assumes |q| = 1.
+
+    The same matrix as :func:`dcm_from_quat` for a unit quaternion, different
+    round-off; the plant uses it only to show that a trajectory does not depend
+    on that round-off (docs/model.md §7.17).
+    """
+    R = np.empty((3, 3))
+    R[0, 0] = 1.0 - 2.0 * (q2 * q2 + q3 * q3)
+    R[0, 1] = 2.0 * (q1 * q2 - q0 * q3)
+    R[0, 2] = 2.0 * (q1 * q3 + q0 * q2)
+    R[1, 0] = 2.0 * (q1 * q2 + q0 * q3)
+    R[1, 1] = 1.0 - 2.0 * (q1 * q1 + q3 * q3)
+    R[1, 2] = 2.0 * (q2 * q3 - q0 * q1)
+    R[2, 0] = 2.0 * (q1 * q3 - q0 * q2)
+    R[2, 1] = 2.0 * (q2 * q3 + q0 * q1)
+    R[2, 2] = 1.0 - 2.0 * (q1 * q1 + q2 * q2)
+    return R
+
+
 def body_from_ned(q0: float, q1: float, q2: float, q3: float, x: float, y: float,
                   z: float) -> tuple[float, float, float]:
     """R_ibᵀ v for v = (x, y, z) in NED, in plain floats (the per-frame sensor and

@@ -26,6 +26,13 @@ VRS_LINEAR = _P_MINUS_2 / VRS_KAPPA - 1.0          # 0.022609: closes the gap at
 BLEND_SA = 1.0 / (2.0 * math.sqrt(2.0))             # below it the Glauert root may not be unique
 BLEND_SB = 1.0
 
+# docs/model.md §4.5 [N]: where the quasi-steady small-angle flapping theory ends.
+# Term (a) has a pole at μ = √2, which a rotor held at Ω_min (tip speed 3 m/s) meets
+# in 4.24 m/s of in-plane air; the tilt bound is 20°.  Inside the paper's envelope
+# neither is reached (μ = 0.22 at 12 m/s, |t| <= 0.15).
+MU_FLAP_MAX = 0.5
+TILT_MAX = 0.35
+
 SOLVER_MAX_ITER = 100
 # The thrust solve's secant steps converge in <= 8 iterations everywhere except
 # next to the windmill branch's square-root point (z = -2, docs/model.md §3.3), where
@@ -240,10 +247,18 @@ def rotor_loads(c, s, vx, vy, vz, p, q, r, omega, rho, T_guess):
          + Hx * vx + Hy * vy)
     Q = P / om
 
-    # §4.2 tip-path-plane tilt vector t (points where the disk is low).
+    # §4.2 tip-path-plane tilt vector t (points where the disk is low).  The
+    # small-angle formulas hold for μ <= MU_FLAP_MAX; beyond it (slow rotors in fast
+    # in-plane air: motors off, windmilling, tumbling) terms (a), (b) and β0 see
+    # μ_f = min(μ, MU_FLAP_MAX) along the same direction (docs/model.md §4.5) [N].
     mux = vx / OR
     muy = vy / OR
     mu2 = mux * mux + muy * muy
+    if mu2 > MU_FLAP_MAX * MU_FLAP_MAX:
+        shrink = MU_FLAP_MAX / math.sqrt(mu2)
+        mux *= shrink
+        muy *= shrink
+        mu2 = MU_FLAP_MAX * MU_FLAP_MAX
     a_mu = 2.0 * (4.0 / 3.0 * c.theta0 + c.theta_tw - lam) / (1.0 - 0.5 * mu2)  # a1s/μ, Eq. (23)
     ta_x = -a_mu * mux                             # tilt back, away from the wind
     ta_y = -a_mu * muy
@@ -270,6 +285,12 @@ def rotor_loads(c, s, vx, vy, vz, p, q, r, omega, rho, T_guess):
         t0y = ta_y + tc_y
         tx = t0x + s * de * (t0y + tb_y)
         ty = t0y - s * de * (t0x + tb_x)
+    # Tilt magnitude bound of docs/model.md §4.5 [N]: the rate terms grow as 1/Ω.
+    t2 = tx * tx + ty * ty
+    if t2 > TILT_MAX * TILT_MAX:
+        shrink = TILT_MAX / math.sqrt(t2)
+        tx *= shrink
+        ty *= shrink
 
     # Eqs. (25)-(26): thrust along the TPP normal, H, hub spring moment.
     inv_n = 1.0 / math.sqrt(1.0 + tx * tx + ty * ty)
