@@ -107,6 +107,7 @@ class Constants(NamedTuple):
     soc_table: np.ndarray
     ocv_table: np.ndarray
     gear: np.ndarray        # (n, 3) landing-gear points, body, m
+    hull: np.ndarray        # (k, 3) airframe contact points (hubs, top), body, m
     k_ground: float
     c_ground: float
     mu_ground: float
@@ -169,6 +170,7 @@ def build_constants(vehicle, variant: str | None = None, k_T: float = 0.0,
         soc_table=np.array(bat.soc_table, dtype=float),
         ocv_table=np.array(bat.cell_ocv_V, dtype=float),
         gear=np.array(gr.gear_points_b_m, dtype=float).reshape(-1, 3),
+        hull=np.array(gr.hull_points_b_m, dtype=float).reshape(-1, 3),
         k_ground=gr.stiffness_N_m, c_ground=gr.damping_N_s_m, mu_ground=gr.friction_coeff,
         substeps=gr.substeps,
     )
@@ -188,15 +190,25 @@ def default_env(v_bus: float = 12.6, rho: float = 1.225, battery_on: bool = Fals
 
 @njit(cache=True)
 def _ground_contact(c, x, R, ground_z, out_f, out_m):
-    """Spring-damper legs with regularised Coulomb friction (docs/model.md §9).
+    """Spring-damper contact points with regularised Coulomb friction (docs/model.md §9).
 
-    Adds the NED force to out_f and the body moment to out_m; returns the
-    number of legs in contact.
+    The landing gear and the airframe's hull points (hubs, top: what meets the
+    ground when the vehicle is tilted or inverted) share one contact law.  Adds
+    the NED force to out_f and the body moment to out_m; returns the number of
+    points in contact.
     """
+    n = _contact_points(c, c.gear, x, R, ground_z, out_f, out_m)
+    if c.hull.shape[0] > 0:
+        n += _contact_points(c, c.hull, x, R, ground_z, out_f, out_m)
+    return n
+
+
+@njit(cache=True)
+def _contact_points(c, points, x, R, ground_z, out_f, out_m):
     n = 0
     p, qv, rv = x[X_W], x[X_W + 1], x[X_W + 2]
-    for k in range(c.gear.shape[0]):
-        cx, cy, cz = c.gear[k, 0], c.gear[k, 1], c.gear[k, 2]
+    for k in range(points.shape[0]):
+        cx, cy, cz = points[k, 0], points[k, 1], points[k, 2]
         depth = x[X_P + 2] + R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz - ground_z
         if depth <= 0.0:
             continue
@@ -414,6 +426,11 @@ def _near_ground(c, x, env, dt):
     for k in range(c.gear.shape[0]):
         zk = (x[X_P + 2] + R[2, 0] * c.gear[k, 0] + R[2, 1] * c.gear[k, 1]
               + R[2, 2] * c.gear[k, 2])
+        if zk > lowest:
+            lowest = zk
+    for k in range(c.hull.shape[0]):
+        zk = (x[X_P + 2] + R[2, 0] * c.hull[k, 0] + R[2, 1] * c.hull[k, 1]
+              + R[2, 2] * c.hull[k, 2])
         if zk > lowest:
             lowest = zk
     margin = 0.01 + 2.0 * abs(x[X_V + 2]) * dt

@@ -108,6 +108,10 @@ class Ground:
     friction_coeff: float = param("-", 0.0, 5.0, "Coulomb friction coefficient")
     substeps: int = param("-", 1, 100, "integration substeps while in contact", integer=True,
                           default=10)
+    hull_points_b_m: tuple = param("m", -10.0, 10.0,
+                                   "airframe points that touch the ground when the vehicle "
+                                   "is not upright (hubs, top), body FRD, flattened; same "
+                                   "contact law as the gear", length=0, default=())
 
 
 @dataclass(frozen=True)
@@ -247,6 +251,9 @@ def _check_consistency(v: Vehicle) -> None:
     if len(pts) < 9 or len(pts) % 3:
         raise ConfigError(v.source, "ground.gear_points_b_m",
                           f"expected at least 3 points as x, y, z triples, got {len(pts)} numbers")
+    if len(v.ground.hull_points_b_m) % 3:
+        raise ConfigError(v.source, "ground.hull_points_b_m",
+                          f"expected x, y, z triples, got {len(v.ground.hull_points_b_m)} numbers")
     if v.rotor.hinge_offset_ratio >= 1.0:
         raise ConfigError(v.source, "rotor.hinge_offset_ratio", "must be below 1")
     r = v.rotor

@@ -60,6 +60,13 @@ ground:                           # [A] docs/model.md §9
                      0.15, -0.15, 0.10,
                     -0.15,  0.15, 0.10,
                     -0.15, -0.15, 0.10]
+  # [A] hubs and top of the body: what meets the ground when the vehicle lands
+  # tilted or inverted (motors off, tumbling); the gear alone would let it sink
+  hull_points_b_m: [ 0.30,  0.0, -0.03,
+                     0.0,  0.30, -0.03,
+                    -0.30,  0.0, -0.03,
+                     0.0, -0.30, -0.03,
+                     0.0,  0.0, -0.08]
   stiffness_N_m: 3.1e+5
   damping_N_s_m: 550.0
   friction_coeff: 0.5
