@@ -9,22 +9,7 @@ rotors stopped or windmilling in fast air) and checks that
 - RK4 converges as the step is halved;
 - |q| stays 1.
 
-Load bounds, per rotor j (hub speed V_j = |v_hub,j| relative to the air, evaluation
-speed Ω'_j = max(Ω_j, Ω_min), low-speed scale s_j = min(1, (Ω_j/Ω_min)^2), docs/model.md §3.6):
-
-- thrust: 0 <= T <= T0 when T0 > 0 and T = T0 otherwise, and by the triangle inequality on
-  the §3.5 BET form |T0| <= T_b = ½ρAσa [|θ0|((Ω'R)²/3 + V²/2) + |θ_tw|((Ω'R)²/4 + V²/4)
-  + ½ Ω'R V];
-- induced velocity v_i = v_h w with w <= W_MAX = 2 (the §3.3/§3.4 curve peaks at 1.93 in
-  the vortex ring state; checked below) and v_h = sqrt(T_b/(2ρA));
-- H force (§3.8): |H| <= ρAΩ'Rσ [C_d0/4 + (a/4)|λ|·|θ0 + θ_tw/2|] V with
-  |λ| <= (V + v_i)/(Ω'R);
-- hub moment (§4.4, §4.5): |M_hub| <= k_β(Ω') t_max;
-- motor reaction: |G_m| <= (I_max + i0)/K_Q (the ESC clamps 0 <= i <= I_max, §5);
-- body drag: |D| <= ½ρ max(C_dA) |v_a|².
-
-So |m v̇ − m g e3| <= Σ_j s_j (T_b + H_b) + |D| and |J_B ω̇ + ω × H| <= Σ_j s_j(|r_j|(T_b +
-H_b) + k_β(Ω') t_max) + 4 (I_max + i0)/K_Q, with H = Jω + I_w Σ s_j Ω_j k3 (docs/model.md §2).
+The load bounds are derived in tests/physics_bounds.py.
 """
 
 from __future__ import annotations
@@ -39,11 +24,11 @@ from hypothesis import strategies as st
 from sitl.model import Model
 from sitl.model import dynamics as dyn
 from sitl.model import make_state
-from sitl.model.rotor import TILT_MAX, w_induced
+from sitl.model.rotor import w_induced
 
-W_MAX = 2.0
+from physics_bounds import W_MAX, aero_load_norms, load_bounds
+
 OMEGA_MAX = 1500.0     # rad/s: above the 1438.5 rad/s no-load speed at 12.6 V (§7.14)
-RHO = 1.225
 
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
@@ -76,33 +61,6 @@ def models():
     return {v: Model(variant=v) for v in ("extended", "no_gyro", "simple_thrust")}
 
 
-def load_bounds(c, x, env):
-    """(force bound N, moment bound N m) of the module docstring at state x."""
-    R = dyn.dcm_from_quat(*x[dyn.X_Q:dyn.X_Q + 4])
-    v_air_b = R.T @ (x[dyn.X_V:dyn.X_V + 3] - env[dyn.ENV_WIND:dyn.ENV_WIND + 3])
-    w = x[dyn.X_W:dyn.X_W + 3]
-    A = c.disk_area
-    bet = 0.5 * RHO * A * c.sigma * c.lift_slope
-    force = 0.5 * RHO * max(c.cdA_x, c.cdA_y, c.cdA_z) * float(v_air_b @ v_air_b)
-    moment = 4.0 * (c.I_max + c.i0) / c.K_Q
-    for j in range(4):
-        V = float(np.linalg.norm(v_air_b + np.cross(w, c.rotor_pos[j])))
-        om = max(x[dyn.X_OMEGA + j], c.omega_min)
-        scale = min(1.0, (x[dyn.X_OMEGA + j] / c.omega_min) ** 2)
-        OR = om * c.R
-        t_b = bet * (abs(c.theta0) * (OR * OR / 3.0 + 0.5 * V * V)
-                     + abs(c.theta_tw) * 0.25 * (OR * OR + V * V) + 0.5 * OR * V)
-        v_i = W_MAX * math.sqrt(t_b / (2.0 * RHO * A))
-        lam = (V + v_i) / OR
-        h_b = RHO * A * OR * c.sigma * (0.25 * c.cd0 + 0.25 * c.lift_slope * lam
-                                        * abs(c.theta0 + 0.5 * c.theta_tw)) * V
-        k_beta = c.k_beta_per_omega2 * om * om
-        force += scale * (t_b + h_b)
-        moment += scale * (float(np.linalg.norm(c.rotor_pos[j])) * (t_b + h_b)
-                           + k_beta * TILT_MAX)
-    return force, moment
-
-
 @given(st.floats(0.0, 50.0), st.floats(-50.0, 50.0))
 @settings(max_examples=300, deadline=None, derandomize=True)
 def test_induced_velocity_is_bounded(x, z):
@@ -118,19 +76,11 @@ def test_derivative_is_finite_and_bounded_by_physics(models, state):
         xd = model.derivative(x, u, env, record=True)
         assert np.all(np.isfinite(xd)), (variant, xd)
         assert np.all(np.isfinite(model.aux)), variant
-    c = models["extended"].c
-    xd = models["extended"].derivative(x, u, env, record=False)
-    f_bound, m_bound = load_bounds(c, x, env)
-    R = dyn.dcm_from_quat(*x[dyn.X_Q:dyn.X_Q + 4])
-    f_aero = c.mass * (xd[dyn.X_V:dyn.X_V + 3] - np.array([0.0, 0.0, c.g]))
-    w = x[dyn.X_W:dyn.X_W + 3]
-    omega_sum = float(c.spin @ x[dyn.X_OMEGA:dyn.X_OMEGA + 4])
-    H = np.array([c.Jxx * w[0], c.Jyy * w[1], c.Jzz * w[2] + c.I_w * omega_sum])
-    J_B = np.array([c.Jxx, c.Jyy, c.Jzz - 4.0 * c.I_w])
-    m_total = J_B * xd[dyn.X_W:dyn.X_W + 3] + np.cross(w, H)
+    f_norm, m_norm = aero_load_norms(models["extended"], x, u, env)
+    f_bound, m_bound = load_bounds(models["extended"].c, x, env)
     # 1e-9: round-off of the sums, relative (the bounds are sums of positive terms)
-    assert np.linalg.norm(R.T @ f_aero) <= f_bound * (1.0 + 1e-9) + 1e-12
-    assert np.linalg.norm(m_total) <= m_bound * (1.0 + 1e-9) + 1e-12
+    assert f_norm <= f_bound * (1.0 + 1e-9) + 1e-12
+    assert m_norm <= m_bound * (1.0 + 1e-9) + 1e-12
 
 
 def _run(model, x, u, env, dt, duration):
