@@ -50,7 +50,8 @@ STATE_UNITS = ("rad",) * 3 + ("rad/s",) * 3 + ("rad/s",) * 4 + ("m",) * 3 + ("m/
 INPUT_NAMES = ("u_1", "u_2", "u_3", "u_4")
 
 # Design steps are 1e-6 relative (docs/model.md §8); the rotor solves converge to
-# 1e-12 relative (§3.6), so the difference-quotient noise is ~1e-6 relative.
+# round-off (exact_constants), so the difference-quotient noise is ~1e-16/1e-6 = 1e-10
+# relative to the largest term of a row.
 REL_STEP = 1e-6
 
 
@@ -143,12 +144,29 @@ def design_env(v_bus: float = 12.6) -> np.ndarray:
     return default_env(v_bus=v_bus, battery_on=False, ground_z=math.inf)
 
 
+def exact_constants(model: Model):
+    """The model's kernel constants with the rotor solves converged to round-off.
+
+    The simulator stops each thrust solve at |φ| < 1e-12 max(1, T0) and may return
+    its warm start unchanged (docs/model.md §3.6); a difference quotient of such
+    evaluations carries the warm state.  With ``exact_solve`` every solve starts
+    from the same point and runs to round-off, so ẋ is a function of (x, u) alone.
+    """
+    return model.c._replace(exact_solve=True)
+
+
 def controller_derivative(model: Model, xc: np.ndarray, u: np.ndarray,
-                          env: np.ndarray | None = None) -> np.ndarray:
-    """ẋ of the controller state at R_ir = I (so h = i and ω = w), battery off."""
+                          env: np.ndarray | None = None, constants=None) -> np.ndarray:
+    """ẋ of the controller state at R_ir = I (so h = i and ω = w), battery off.
+
+    Evaluated with converged rotor solves (:func:`exact_constants`, or ``constants``
+    when given), independent of the model's warm starts.
+    """
     env = design_env() if env is None else env
+    c = exact_constants(model) if constants is None else constants
     x = sim_state_from_controller(xc)
-    xd = model.derivative(x, np.asarray(u, dtype=float), env, record=False)
+    xd = dyn.derivative(x, np.asarray(u, dtype=float), c, env, np.zeros(4),
+                        np.zeros(dyn.N_AUX), False)
     out = np.empty(N_CTRL)
     out[C_ANG:C_ANG + 3] = e123_rates(xc[C_ANG], xc[C_ANG + 1], xc[C_ANG + 2],
                                       xc[C_W:C_W + 3])                     # Eq. (3)
@@ -187,6 +205,9 @@ def linearize(model: Model, trim, env: np.ndarray | None = None,
               rel_step: float = REL_STEP, residual_limit: float = 1e-9) -> Linearization:
     """Central-difference Jacobians of :func:`controller_derivative` about a trim.
 
+    Every evaluation uses converged rotor solves (:func:`exact_constants`), so the
+    Jacobians do not depend on the model's warm starts.
+
     Each state and input k is stepped by ``rel_step * max(1, |x_k|)``
     (docs/model.md §8), so Ω (≈ 361 rad/s) gets a step of 3.6e−4 rad/s and a
     voltage one of 4.5e−6 V.
@@ -198,8 +219,9 @@ def linearize(model: Model, trim, env: np.ndarray | None = None,
         ``residual_limit``) or a Jacobian entry is not finite.
     """
     env = design_env() if env is None else env
+    c = exact_constants(model)
     x0, u0 = working_point(trim)
-    f0 = controller_derivative(model, x0, u0, env)
+    f0 = controller_derivative(model, x0, u0, env, c)
     residual = float(np.max(np.abs(np.delete(f0, np.s_[C_P:C_P + 3]))))
     if not residual <= residual_limit:
         raise LinearizationError(
@@ -212,15 +234,15 @@ def linearize(model: Model, trim, env: np.ndarray | None = None,
         xp, xm = x0.copy(), x0.copy()
         xp[k] += h
         xm[k] -= h
-        A[:, k] = (controller_derivative(model, xp, u0, env)
-                   - controller_derivative(model, xm, u0, env)) / (2.0 * h)
+        A[:, k] = (controller_derivative(model, xp, u0, env, c)
+                   - controller_derivative(model, xm, u0, env, c)) / (2.0 * h)
     for k in range(N_INPUT):
         h = rel_step * max(1.0, abs(u0[k]))
         up, um = u0.copy(), u0.copy()
         up[k] += h
         um[k] -= h
-        B[:, k] = (controller_derivative(model, x0, up, env)
-                   - controller_derivative(model, x0, um, env)) / (2.0 * h)
+        B[:, k] = (controller_derivative(model, x0, up, env, c)
+                   - controller_derivative(model, x0, um, env, c)) / (2.0 * h)
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise LinearizationError(
             f"non-finite Jacobian at V = {trim.speed_m_s:g} m/s, Vz = {trim.climb_m_s:g} m/s")

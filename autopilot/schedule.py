@@ -222,15 +222,19 @@ class Schedule:
 
 
 # --- cache key -------------------------------------------------------------------------
+def code_sources() -> list[Path]:
+    """The sources a design depends on: this design layer (linearization included) and
+    every module of the plant model (kernels, trims, vehicle schema)."""
+    here = Path(__file__).resolve().parent
+    model_dir = Path(sitl_model.__file__).resolve().parent
+    return [here / name for name in _DESIGN_SOURCES] + sorted(model_dir.glob("*.py"))
+
+
 @lru_cache(maxsize=1)
 def code_version() -> str:
-    """Hash of the design layer's and the plant model's sources (and python-control's version)."""
+    """Hash of :func:`code_sources` (names and bytes) and python-control's version."""
     h = hashlib.sha256(f"format {CACHE_FORMAT}; control {control.__version__}".encode())
-    here = Path(__file__).resolve().parent
-    for name in _DESIGN_SOURCES:
-        h.update((here / name).read_bytes())
-    model_dir = Path(sitl_model.__file__).resolve().parent
-    for path in sorted(model_dir.glob("*.py")):
+    for path in code_sources():
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()

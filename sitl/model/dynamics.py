@@ -120,6 +120,9 @@ class Constants(NamedTuple):
     # form, 1 the 1 - 2(y² + z²) form.  Equal for a unit q up to round-off; only for the
     # check that a trajectory does not depend on it (docs/model.md §7.17).
     dcm_form: int = 0
+    # Rotor thrust solves to round-off from a fixed start, ignoring the warm start
+    # (docs/model.md §8 linearization): ``c._replace(exact_solve=True)``.
+    exact_solve: bool = False
 
 
 def rotor_positions(arm: float, hub_height: float, configuration: str) -> np.ndarray:

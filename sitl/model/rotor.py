@@ -40,6 +40,9 @@ SOLVER_MAX_ITER = 100
 # 1e-3 (T off by 1.5e-5 N).  After this many steps the solve bisects, which
 # meets the §3.6 bracket-width rule (1e-12 T0) within 40 more steps.
 SECANT_MAX_ITER = 20
+# Exact solves (linearization) stop at a bracket of this many ulp of T0: secant steps,
+# then at most log2(1/(4 eps)) = 50 bisections, within SOLVER_MAX_ITER.
+EXACT_WIDTH_ULPS = 4.0
 
 
 @njit(cache=True)
@@ -123,24 +126,35 @@ def induced_velocity(T, V_ip, V_c, rho, A):
 
 
 @njit(cache=True)
-def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess):
+def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess, exact=False):
     """Joint BET/momentum solve (docs/model.md §3.6): returns (T, v_i).
 
     BET thrust is linear in v_i: T_BET(v_i) = T0 - K v_i.  Find the root of
     phi(T) = T - T0 + K v_i(T) on the bracket [0, T0] (phi(0) = -T0 < 0,
     phi(T0) >= 0), by secant steps from the warm start, bisecting whenever a
     step leaves the bracket.
+
+    ``exact`` (the design's linearization): ignore the warm start, start from
+    T0/2 and iterate to round-off (phi = 0 or a bracket of a few ulp), so the
+    result is a function of the arguments alone.  The simulator's stopping rule
+    |phi| < 1e-12 max(1, T0) returns the warm start itself when it is within
+    the tolerance, which loses thrust changes below it: a difference quotient
+    then carries the warm state (2.4e-3 relative in one entry at 4 m/s).
     """
     if T0 <= 0.0:                                  # past zero thrust in fast climb [N]
         return T0, 0.0
-    tol = 1e-12 * max(1.0, T0)
-    width_tol = 1e-12 * T0
+    if exact:
+        tol = 0.0
+        width_tol = EXACT_WIDTH_ULPS * 2.220446049250313e-16 * T0
+    else:
+        tol = 1e-12 * max(1.0, T0)
+        width_tol = 1e-12 * T0
     lo = 0.0
     hi = T0
     vi_hi = induced_velocity(T0, V_ip, V_c, rho, A)
     if K * vi_hi <= tol:
         return T0, vi_hi
-    x0 = T_guess if 0.0 < T_guess < T0 else 0.5 * T0
+    x0 = T_guess if (0.0 < T_guess < T0 and not exact) else 0.5 * T0
     vi0 = induced_velocity(x0, V_ip, V_c, rho, A)
     f0 = x0 - T0 + K * vi0
     # Stopping rule of docs/model.md §3.6 step 4, applied to the warm start too.  A
@@ -171,7 +185,7 @@ def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess):
             lo = x1
         else:
             hi = x1
-        if hi - lo < width_tol:
+        if hi - lo < width_tol or f1 == 0.0:
             break
         if abs(f1) < tol:
             # Converged: one more secant step costs one Glauert root and takes the
@@ -232,7 +246,7 @@ def rotor_loads(c, s, vx, vy, vz, p, q, r, omega, rho, T_guess):
     bet = 0.5 * rho * A * c.sigma * c.lift_slope
     T0 = bet * (c.theta0 * (OR * OR / 3.0 + 0.5 * V_ip2)
                 + c.theta_tw * (0.25 * OR * OR + 0.25 * V_ip2) - 0.5 * OR * V_c)
-    T, v_i = solve_thrust(T0, 0.5 * bet * OR, V_ip, V_c, rho, A, T_guess)
+    T, v_i = solve_thrust(T0, 0.5 * bet * OR, V_ip, V_c, rho, A, T_guess, c.exact_solve)
 
     lam = (V_c + v_i) / OR
     lam_i = v_i / OR
