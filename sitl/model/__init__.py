@@ -19,7 +19,9 @@ _kernel_cache.ensure_fresh()
 from .dynamics import N_STATE, default_env  # noqa: E402
 from .model import Model, Trim, TrimError, make_state
 from .schema import ConfigError
-from .vehicle import DEFAULT_VEHICLE, VARIANTS, Vehicle, load_vehicle
+from .vehicle import (DEFAULT_VEHICLE, PRESETS, VARIANTS, ModelTerms, Vehicle, load_vehicle,
+                      resolve_terms)
 
 __all__ = ["Model", "Trim", "TrimError", "make_state", "ConfigError", "Vehicle", "load_vehicle",
-           "DEFAULT_VEHICLE", "VARIANTS", "N_STATE", "default_env"]
+           "DEFAULT_VEHICLE", "VARIANTS", "PRESETS", "ModelTerms", "resolve_terms", "N_STATE",
+           "default_env"]

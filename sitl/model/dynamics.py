@@ -29,6 +29,7 @@ from numba import njit
 from .frames import dcm_from_quat, dcm_from_quat_unit
 from .powertrain import bus_voltage, motor
 from .rotor import rotor_loads, rotor_loads_simple
+from .vehicle import resolve_terms
 
 # --- state layout -------------------------------------------------------------------
 X_P, X_V, X_Q, X_W, X_OMEGA, X_SOC = 0, 3, 6, 10, 13, 17
@@ -63,7 +64,14 @@ VARIANT_CODES = {"extended": 0, "no_gyro": 1, "simple_thrust": 2}
 
 class Constants(NamedTuple):
     """Everything the compiled kernels need, derived once from a Vehicle."""
-    variant: int
+    variant: int               # the preset's code (VARIANT_CODES), for reference only
+    # Model terms (sitl.model.vehicle.ModelTerms); body drag and battery sag are off
+    # through cdA = 0 and R_bat = 0.
+    rotor_momentum: bool
+    quadratic_thrust: bool
+    flapping: bool
+    h_force: bool
+    ground_contact: bool
     mass: float
     g: float
     Jxx: float
@@ -139,11 +147,19 @@ SPIN = np.array([-1.0, 1.0, -1.0, 1.0])   # rotors 1, 3 counter-clockwise seen f
 
 
 def build_constants(vehicle, variant: str | None = None, k_T: float = 0.0,
-                    k_Q: float = 0.0) -> Constants:
-    """Derive the kernel constants of ``vehicle`` (optionally overriding its variant)."""
+                    k_Q: float = 0.0, terms=None) -> Constants:
+    """Derive the kernel constants of ``vehicle``.
+
+    ``terms`` (a :class:`~sitl.model.vehicle.ModelTerms`) are the model terms in force;
+    by default those of the preset ``variant`` (or the vehicle file's) with the file's
+    switches.  k_T and k_Q are the quadratic thrust model's coefficients.
+    """
     b, r, m, e, bat, gr = (vehicle.body, vehicle.rotor, vehicle.motor, vehicle.esc,
                            vehicle.battery, vehicle.ground)
     variant = variant or vehicle.model.variant
+    if terms is None:
+        terms = resolve_terms(vehicle.model, variant, vehicle.source)
+    drag = 1.0 if terms.body_drag else 0.0
     rho0 = 1.225
     e_R = r.hinge_offset_ratio
     sigma = r.blades * r.chord_m / (math.pi * r.radius_m)
@@ -151,12 +167,15 @@ def build_constants(vehicle, variant: str | None = None, k_T: float = 0.0,
     theta0 = r.pitch_075_rad - 0.75 * r.twist_rad
     return Constants(
         variant=VARIANT_CODES[variant],
+        rotor_momentum=terms.rotor_momentum, quadratic_thrust=terms.thrust_model == "quadratic",
+        flapping=terms.flapping, h_force=terms.h_force, ground_contact=terms.ground_contact,
         mass=b.mass_kg, g=vehicle.environment.gravity_m_s2,
         Jxx=b.inertia_kg_m2[0], Jyy=b.inertia_kg_m2[1], Jzz=b.inertia_kg_m2[2],
         I_w=r.spin_inertia_kg_m2,
         rotor_pos=rotor_positions(b.arm_length_m, b.hub_height_m, vehicle.model.configuration),
         spin=SPIN.copy(),
-        cdA_x=b.drag_area_m2[0], cdA_y=b.drag_area_m2[1], cdA_z=b.drag_area_m2[2],
+        cdA_x=drag * b.drag_area_m2[0], cdA_y=drag * b.drag_area_m2[1],
+        cdA_z=drag * b.drag_area_m2[2],
         R=r.radius_m, disk_area=math.pi * r.radius_m ** 2, sigma=sigma,
         lift_slope=r.lift_slope_per_rad, cd0=r.profile_drag_coeff,
         theta0=theta0, theta_tw=r.twist_rad, kappa=r.induced_power_factor, k_mu=r.k_mu,
@@ -169,7 +188,7 @@ def build_constants(vehicle, variant: str | None = None, k_T: float = 0.0,
         K_V=m.kv_rad_s_V, K_Q=m.kq_A_N_m, R_m=m.resistance_ohm, i0=m.no_load_current_A,
         friction_fade=m.friction_fade_rad_s,
         I_max=e.current_limit_A, regenerative=e.regenerative, eta_esc=e.efficiency,
-        cells=float(bat.cells), capacity_Ah=bat.capacity_Ah, R_bat=bat.resistance_ohm,
+        cells=float(bat.cells), capacity_Ah=bat.capacity_Ah, R_bat=bat.resistance_ohm if terms.battery_sag else 0.0,
         soc_table=np.array(bat.soc_table, dtype=float),
         ocv_table=np.array(bat.cell_ocv_V, dtype=float),
         gear=np.array(gr.gear_points_b_m, dtype=float).reshape(-1, 3),
@@ -280,7 +299,7 @@ def derivative(x, u, c, env, warm, aux, record):
     mz = 0.0
 
     omega_sum = 0.0            # Σ s_j Ω_j
-    reaction_z = 0.0           # -Σ s_j G_m,j (extended) or -Σ s_j Q_j (no_gyro)
+    reaction_z = 0.0           # -Σ s_j G_m,j (rotor momentum) or -Σ s_j Q_j (without)
     p_bat = 0.0
     G = np.empty(4)
     Qa = np.empty(4)
@@ -290,7 +309,7 @@ def derivative(x, u, c, env, warm, aux, record):
         rx, ry, rz = c.rotor_pos[j, 0], c.rotor_pos[j, 1], c.rotor_pos[j, 2]
         if c.aero_off:                             # §7 invariant checks: motors only
             Fx, Fy, Fz, Mx, My, Mz, Qj, Tj, vij = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-        elif c.variant == 2:
+        elif c.quadratic_thrust:
             Fx, Fy, Fz, Mx, My, Mz, Qj, Tj, vij, Ts = rotor_loads_simple(c, omega)
         else:
             # hub velocity relative to the air, with w × r_j (each rotor's own rate damping)
@@ -310,7 +329,7 @@ def derivative(x, u, c, env, warm, aux, record):
         G[j] = Gj
         Qa[j] = Qj
         omega_sum += s * omega
-        if c.variant == 0:
+        if c.rotor_momentum:
             reaction_z -= s * Gj
         else:
             reaction_z -= s * Qj
@@ -327,7 +346,7 @@ def derivative(x, u, c, env, warm, aux, record):
     f_ground = np.zeros(3)
     m_ground = np.zeros(3)
     n_contact = 0
-    if x[X_P + 2] > env[ENV_GROUND_Z] - 1.0:
+    if c.ground_contact and x[X_P + 2] > env[ENV_GROUND_Z] - 1.0:
         n_contact = _ground_contact(c, x, R, env[ENV_GROUND_Z], f_ground, m_ground)
 
     # Translational motion, NED.
@@ -354,10 +373,10 @@ def derivative(x, u, c, env, warm, aux, record):
     tx = mx + env[ENV_MDIST] + m_ground[0]
     ty = my + env[ENV_MDIST + 1] + m_ground[1]
     tz = mz + reaction_z + env[ENV_MDIST + 2] + m_ground[2]
-    if c.variant == 0:
+    if c.rotor_momentum:
         h_rot = c.I_w * omega_sum
         Jzz_B = c.Jzz - 4.0 * c.I_w
-    else:                                          # no_gyro, simple_thrust: h_rot = 0
+    else:                                          # rotor momentum off: h_rot = 0
         h_rot = 0.0
         Jzz_B = c.Jzz
     Hx = c.Jxx * p
@@ -370,10 +389,10 @@ def derivative(x, u, c, env, warm, aux, record):
     dx[X_W + 1] = dq
     dx[X_W + 2] = dr
 
-    # Rotor spin: (E2) exact for the extended model, I_w Ω̇ = G - Q otherwise.
+    # Rotor spin: (E2) exact with rotor momentum, I_w Ω̇ = G - Q without.
     for j in range(4):
         d_om = (G[j] - Qa[j]) / c.I_w
-        if c.variant == 0:
+        if c.rotor_momentum:
             d_om -= c.spin[j] * dr
         if x[X_OMEGA + j] <= 0.0 and d_om < 0.0:   # no reverse spin [N]
             d_om = 0.0
@@ -424,6 +443,8 @@ def rk4(x, u, c, env, warm, aux, h, record):
 @njit(cache=True)
 def _near_ground(c, x, env, dt):
     """True when a gear point may touch the ground within this step."""
+    if not c.ground_contact:
+        return False
     R = dcm_from_quat(x[X_Q], x[X_Q + 1], x[X_Q + 2], x[X_Q + 3])
     lowest = -1e300
     for k in range(c.gear.shape[0]):

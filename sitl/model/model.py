@@ -15,7 +15,7 @@ from scipy.optimize import least_squares
 from . import dynamics as dyn
 from .frames import dcm_br_from_e123, quat_from_dcm
 from .rotor import rotor_loads, rotor_loads_simple
-from .vehicle import Vehicle, load_vehicle
+from .vehicle import ModelTerms, Vehicle, load_vehicle, resolve_terms
 
 
 class TrimError(RuntimeError):
@@ -37,6 +37,7 @@ class Trim:
     power_el_W: float = 0.0          # Σ u_j i_j, before the ESC efficiency
     residual: float = 0.0            # max |ẋ| over v, q, ω, Ω
     state: np.ndarray = field(default=None, repr=False)
+    terms: dict = field(default_factory=dict, repr=False)   # the model terms in force
 
     def as_dict(self) -> dict:
         return {
@@ -52,6 +53,7 @@ class Trim:
             "thrust_N": [float(v) for v in self.thrust_N],
             "power_el_W": self.power_el_W,
             "residual": self.residual,
+            "terms": dict(self.terms),
         }
 
 
@@ -80,7 +82,8 @@ class Model:
         Overrides the vehicle file's ``model.variant``.
     """
 
-    def __init__(self, vehicle: Vehicle | str | None = None, variant: str | None = None):
+    def __init__(self, vehicle: Vehicle | str | None = None, variant: str | None = None,
+                 terms: ModelTerms | None = None):
         if not isinstance(vehicle, Vehicle):
             vehicle = load_vehicle(vehicle)
         self.vehicle = vehicle
@@ -88,12 +91,15 @@ class Model:
         if self.variant not in dyn.VARIANT_CODES:
             raise ValueError(f"unknown model variant {self.variant!r}; "
                              f"choose one of {', '.join(dyn.VARIANT_CODES)}")
-        # simple_thrust's k_T and k_Q are matched to the extended model at hover (§2).
-        extended = dyn.build_constants(vehicle, "extended")
-        omega_h, thrust_h, torque_h = _hover_rotor(extended)
-        self.k_T = thrust_h / omega_h ** 2
-        self.k_Q = torque_h / omega_h ** 2
-        self.c = dyn.build_constants(vehicle, self.variant, self.k_T, self.k_Q)
+        # The terms in force: the preset, then the vehicle file's switches (or ``terms``).
+        self.terms = terms or resolve_terms(vehicle.model, self.variant, vehicle.source)
+        # The quadratic model's k_T and k_Q, unless given, are matched to the BET rotor
+        # at hover (§2).
+        bet = dyn.build_constants(vehicle, "extended", terms=ModelTerms())
+        omega_h, thrust_h, torque_h = _hover_rotor(bet)
+        self.k_T = self.terms.k_T_N_s2 or thrust_h / omega_h ** 2
+        self.k_Q = self.terms.k_Q_N_m_s2 or torque_h / omega_h ** 2
+        self.c = dyn.build_constants(vehicle, self.variant, self.k_T, self.k_Q, self.terms)
         self.warm = np.full(4, thrust_h)
         self.aux = np.zeros(dyn.N_AUX)
 
@@ -118,7 +124,7 @@ class Model:
 
     def trim_hover(self) -> Trim:
         """Hover trim (docs/model.md §8): bisection on T(Ω; v = 0) = m g / 4."""
-        if self.c.variant == 2:
+        if self.c.quadratic_thrust:
             omega = math.sqrt(self.c.mass * self.c.g / 4.0 / self.c.k_T)
         else:
             omega = _hover_rotor(self.c)[0]
@@ -165,7 +171,7 @@ class Model:
         return trim
 
     def _jzz_b(self) -> float:
-        return self.c.Jzz - 4.0 * self.c.I_w if self.c.variant == 0 else self.c.Jzz
+        return self.c.Jzz - 4.0 * self.c.I_w if self.c.rotor_momentum else self.c.Jzz
 
     def _steady_voltages(self, x: np.ndarray) -> np.ndarray:
         self.derivative(x, np.zeros(4), record=True)
@@ -191,7 +197,8 @@ class Model:
                 f"steady flight at speed {speed:g} m/s, climb {climb:g} m/s needs "
                 f"{np.max(u):.2f} V on a motor, more than the full battery's {v_full:.2f} V")
         return Trim(self.variant, float(speed), float(climb), float(roll), float(pitch),
-                    omega, u, i, thrust, float(np.dot(u, i)), residual, x)
+                    omega, u, i, thrust, float(np.dot(u, i)), residual, x,
+                    self.terms.as_dict())
 
 
 def _level_state(roll: float, pitch: float, v_ned, omega) -> np.ndarray:
@@ -205,7 +212,7 @@ def _hover_rotor(c) -> tuple[float, float, float]:
     target = c.mass * c.g / 4.0
 
     def loads(omega):
-        if c.variant == 2:
+        if c.quadratic_thrust:
             return rotor_loads_simple(c, omega)
         return rotor_loads(c, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, omega, 1.225, target)
 

@@ -253,6 +253,8 @@ def rotor_loads(c, s, vx, vy, vz, p, q, r, omega, rho, T_guess):
     # §3.8 in-plane H force (rotor drag), linear in v_ip.
     h_coef = -rho * A * OR * c.sigma * (0.25 * c.cd0 + 0.25 * c.lift_slope * lam
                                         * (c.theta0 + 0.5 * c.theta_tw))
+    if not c.h_force:                              # switch: no H force, no H·v_ip work
+        h_coef = 0.0
     Hx = h_coef * vx
     Hy = h_coef * vy
     # §3.7 torque from induced + profile power, less the H-force work.
@@ -305,6 +307,10 @@ def rotor_loads(c, s, vx, vy, vz, p, q, r, omega, rho, T_guess):
         shrink = TILT_MAX / math.sqrt(t2)
         tx *= shrink
         ty *= shrink
+
+    if not c.flapping:                             # switch: thrust along -k3, no hub moment
+        tx = 0.0
+        ty = 0.0
 
     # Eqs. (25)-(26): thrust along the TPP normal, H, hub spring moment.
     inv_n = 1.0 / math.sqrt(1.0 + tx * tx + ty * ty)

@@ -8,6 +8,7 @@ message naming the key, the value, the range and the file.  A user copies
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 from dataclasses import dataclass
@@ -21,16 +22,97 @@ VEHICLES_DIR = Path(__file__).resolve().parent.parent / "vehicles"
 DEFAULT_VEHICLE = VEHICLES_DIR / "zawiski2014.yaml"
 
 VARIANTS = ("extended", "no_gyro", "simple_thrust")
+THRUST_MODELS = ("bet", "quadratic")
+
+
+@dataclass(frozen=True)
+class ModelTerms:
+    """The model terms in force (docs/model.md §2 variants, as independent switches).
+
+    rotor_momentum: rotor spin momentum h_rot (gyroscopics, E2, motor reaction torque);
+    off, the body feels -Σ s_j Q_j and I_w Ω̇ = G_m - Q (ref. [12]).
+    thrust_model: "bet" (blade elements with momentum theory, §3) or "quadratic"
+    (T = k_T Ω², Q = k_Q Ω², refs [5-9]); k_T, k_Q in N s², N m s² (0: matched to the
+    BET rotor at hover).  flapping (§4), h_force (§3.8, with its H·v_ip power term),
+    body_drag (§2 D_b), battery_sag (§5 R_bat; off: V_bus = V_oc), ground_contact (§9).
+    """
+    rotor_momentum: bool = True
+    thrust_model: str = "bet"
+    k_T_N_s2: float = 0.0
+    k_Q_N_m_s2: float = 0.0
+    flapping: bool = True
+    h_force: bool = True
+    body_drag: bool = True
+    battery_sag: bool = True
+    ground_contact: bool = True
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# The named presets: the paper's model and the two of its Fig. 14 comparison (§2).
+PRESETS = {
+    "extended": ModelTerms(),
+    "no_gyro": ModelTerms(rotor_momentum=False),
+    "simple_thrust": ModelTerms(rotor_momentum=False, thrust_model="quadratic",
+                                flapping=False, h_force=False),
+}
+SWITCHES = ("rotor_momentum", "thrust_model", "flapping", "h_force", "body_drag",
+            "battery_sag", "ground_contact")
 
 
 @dataclass(frozen=True)
 class ModelOptions:
-    variant: str = choice(VARIANTS, "extended: the paper's model; no_gyro: rotor momentum "
-                                    "removed (ref. [12]); simple_thrust: T = kT Ω², Q = kQ Ω² "
-                                    "(refs [5-9])", default="extended")
+    variant: str = choice(VARIANTS, "preset of the model terms below: extended (the paper's "
+                                    "model), no_gyro (rotor momentum off, ref. [12]), "
+                                    "simple_thrust (no_gyro with T = kT Ω², Q = kQ Ω², no "
+                                    "flapping, no H force; refs [5-9])", default="extended")
     configuration: str = choice(("+", "x"), "rotor layout", default="+")
     lateral_flapping: bool = flag("keep the direct lateral flapping term b1s (docs/model.md §4.2 d)",
                                   default=True)
+    # Each switch left out takes the preset's value; one given overrides it.
+    rotor_momentum: bool = flag("rotor spin momentum: gyroscopics, exact spin equation, "
+                                "motor reaction torque", default=None)
+    thrust_model: str = choice(THRUST_MODELS, "bet: blade elements with momentum theory; "
+                                              "quadratic: T = kT Ω², Q = kQ Ω²", default=None)
+    k_T_N_s2: float = param("N s^2", 0.0, 1.0, "quadratic thrust coefficient (0: matched to "
+                                               "the BET rotor at hover)", default=0.0)
+    k_Q_N_m_s2: float = param("N m s^2", 0.0, 1.0, "quadratic torque coefficient (0: matched "
+                                                   "to the BET rotor at hover)", default=0.0)
+    flapping: bool = flag("blade flapping: tilted thrust and hub moment (§4)", default=None)
+    h_force: bool = flag("in-plane H force (rotor drag, §3.8)", default=None)
+    body_drag: bool = flag("body drag D_b (§2)", default=None)
+    battery_sag: bool = flag("battery internal resistance (§5); off: V_bus = V_oc(SoC)",
+                             default=None)
+    ground_contact: bool = flag("ground contact (§9)", default=None)
+
+
+def resolve_terms(options: ModelOptions, variant: str | None = None,
+                  source: str = "<memory>") -> ModelTerms:
+    """The terms in force: the preset (``variant`` or the file's), then each switch given.
+
+    Raises :class:`ConfigError` naming the switches of an invalid combination.
+    """
+    preset = variant or options.variant
+    if preset not in PRESETS:
+        raise ConfigError(source, "model.variant", f"unknown preset {preset!r}; choose one of "
+                                                   f"{', '.join(PRESETS)}")
+    given = {name: getattr(options, name) for name in SWITCHES
+             if getattr(options, name) is not None}
+    terms = dataclasses.replace(PRESETS[preset], **given,
+                                k_T_N_s2=options.k_T_N_s2, k_Q_N_m_s2=options.k_Q_N_m_s2)
+    quadratic = terms.thrust_model == "quadratic"
+    why = f" (preset {preset!r}" + (f", switches given: {', '.join(given)})" if given else ")")
+    for name in ("flapping", "h_force"):
+        if quadratic and getattr(terms, name):
+            raise ConfigError(source, f"model.{name}",
+                              f"{name} needs the rotor inflow of thrust_model 'bet'; it cannot "
+                              f"be on with thrust_model 'quadratic'{why}")
+    for name in ("k_T_N_s2", "k_Q_N_m_s2"):
+        if not quadratic and getattr(terms, name) > 0.0:
+            raise ConfigError(source, f"model.{name}",
+                              f"{name} applies only to thrust_model 'quadratic'{why}")
+    return terms
 
 
 @dataclass(frozen=True)
@@ -234,6 +316,7 @@ def vehicle_from_mapping(data, source: str = "<memory>", digest: str = "") -> Ve
             raise ConfigError(source, key, "missing required section")
     vehicle = Vehicle(**kwargs, source=source, digest=digest)
     _check_consistency(vehicle)
+    resolve_terms(vehicle.model, source=source)      # an invalid combination fails here
     return vehicle
 
 
