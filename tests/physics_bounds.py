@@ -1,7 +1,8 @@
 """Bounds on the plant's loads derived from the model's physics, for the tests.
 
 Load bounds, per rotor j (hub speed V_j = |v_hub,j| relative to the air, evaluation
-speed Ω'_j = max(Ω_j, Ω_min), low-speed scale s_j = min(1, (Ω_j/Ω_min)^2), docs/model.md §3.6):
+speed Ω'_j = max(Ω_j, Ω_min), low-speed scale s_j = min(1, (Ω_j/Ω_min)^2),
+docs/model.md §3.6):
 
 - thrust: 0 <= T <= T0 when T0 > 0 and T = T0 otherwise, and by the triangle inequality on
   the §3.5 BET form |T0| <= T_b = ½ρAσa [|θ0|((Ω'R)²/3 + V²/2) + |θ_tw|((Ω'R)²/4 + V²/4)

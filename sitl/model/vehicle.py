@@ -68,8 +68,8 @@ class ModelOptions:
                                     "simple_thrust (no_gyro with T = kT Ω², Q = kQ Ω², no "
                                     "flapping, no H force; refs [5-9])", default="extended")
     configuration: str = choice(("+", "x"), "rotor layout", default="+")
-    lateral_flapping: bool = flag("keep the direct lateral flapping term b1s (docs/model.md §4.2 d)",
-                                  default=True)
+    lateral_flapping: bool = flag("keep the direct lateral flapping term b1s "
+                                  "(docs/model.md §4.2 d)", default=True)
     # Each switch left out takes the preset's value; one given overrides it.
     rotor_momentum: bool = flag("rotor spin momentum: gyroscopics, exact spin equation, "
                                 "motor reaction torque", default=None)

@@ -1,4 +1,6 @@
-"""The plant stays physical everywhere the simulator can reach (docs/model.md §3.6, §4.5, §5, §9).
+"""The plant stays physical everywhere the simulator can reach.
+
+docs/model.md §3.6, §4.5, §5, §9.
 
 Property-based: hypothesis draws states in the regions outside the paper's envelope
 (motors off at any speed and attitude, failed motors, tumbling, inverted flight,

@@ -63,7 +63,6 @@ def rk4(f, x, t, h):
 
 
 def test_rigid_body_matches_rotorpy(ours):
-    c = ours.c
     env = dyn.default_env()
     u = np.zeros(4)
 
