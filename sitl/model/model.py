@@ -170,6 +170,14 @@ class Model:
                 f"mean rotor speed {np.mean(sol.x[2:6]):.0f} rad/s")
         return trim
 
+    def terms_in_force(self) -> dict:
+        """The model terms as a dict; for the quadratic rotor, the k_T and k_Q in use
+        (given, or matched at hover)."""
+        out = self.terms.as_dict()
+        if self.terms.thrust_model == "quadratic":
+            out["k_T_N_s2"], out["k_Q_N_m_s2"] = float(self.k_T), float(self.k_Q)
+        return out
+
     def _jzz_b(self) -> float:
         return self.c.Jzz - 4.0 * self.c.I_w if self.c.rotor_momentum else self.c.Jzz
 
@@ -198,7 +206,7 @@ class Model:
                 f"{np.max(u):.2f} V on a motor, more than the full battery's {v_full:.2f} V")
         return Trim(self.variant, float(speed), float(climb), float(roll), float(pitch),
                     omega, u, i, thrust, float(np.dot(u, i)), residual, x,
-                    self.terms.as_dict())
+                    self.terms_in_force())
 
 
 def _level_state(roll: float, pitch: float, v_ned, omega) -> np.ndarray:

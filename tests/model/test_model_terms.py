@@ -115,7 +115,13 @@ def test_trims_exist_for_switch_combinations(combination_models, name, speed, cl
     model = combination_models[name]
     trim = model.trim_flight(speed, climb)
     assert trim.residual < 1e-9
-    assert trim.terms == model.terms.as_dict()
+    assert trim.terms == model.terms_in_force()
+    assert {k: trim.terms[k] for k in ("rotor_momentum", "thrust_model", "flapping", "h_force",
+                                       "body_drag", "battery_sag", "ground_contact")} \
+        == {k: v for k, v in model.terms.as_dict().items() if not k.startswith("k_")}
+    if model.terms.thrust_model == "quadratic":       # the coefficients in use, not 0
+        assert trim.terms["k_T_N_s2"] == model.k_T > 0.0
+
 
 
 def test_switched_off_drag_terms_need_less_pitch(combination_models):
