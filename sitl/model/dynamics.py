@@ -114,8 +114,11 @@ class Constants(NamedTuple):
     R_bat: float
     soc_table: np.ndarray
     ocv_table: np.ndarray
-    gear: np.ndarray        # (n, 3) landing-gear points, body, m
-    hull: np.ndarray        # (k, 3) airframe contact points (hubs, top), body, m
+    # Contact points, body, m: the landing gear (the first n_gear rows) then the hull
+    # (hubs, top).  One array, not two: every array in this tuple costs a reference-count
+    # update on each kernel call (about 0.3 µs per step for a second array).
+    contact_b: np.ndarray
+    n_gear: int
     k_ground: float
     c_ground: float
     mu_ground: float
@@ -131,6 +134,16 @@ class Constants(NamedTuple):
     # Rotor thrust solves to round-off from a fixed start, ignoring the warm start
     # (docs/model.md §8 linearization): ``c._replace(exact_solve=True)``.
     exact_solve: bool = False
+
+    @property
+    def gear(self) -> np.ndarray:
+        """(n, 3) landing-gear points, body, m."""
+        return self.contact_b[:self.n_gear]
+
+    @property
+    def hull(self) -> np.ndarray:
+        """(k, 3) airframe contact points (hubs, top), body, m."""
+        return self.contact_b[self.n_gear:]
 
 
 def rotor_positions(arm: float, hub_height: float, configuration: str) -> np.ndarray:
@@ -192,8 +205,9 @@ def build_constants(vehicle, variant: str | None = None, k_T: float = 0.0,
         R_bat=bat.resistance_ohm if terms.battery_sag else 0.0,
         soc_table=np.array(bat.soc_table, dtype=float),
         ocv_table=np.array(bat.cell_ocv_V, dtype=float),
-        gear=np.array(gr.gear_points_b_m, dtype=float).reshape(-1, 3),
-        hull=np.array(gr.hull_points_b_m, dtype=float).reshape(-1, 3),
+        contact_b=np.vstack([np.array(gr.gear_points_b_m, dtype=float).reshape(-1, 3),
+                             np.array(gr.hull_points_b_m, dtype=float).reshape(-1, 3)]),
+        n_gear=len(gr.gear_points_b_m) // 3,
         k_ground=gr.stiffness_N_m, c_ground=gr.damping_N_s_m, mu_ground=gr.friction_coeff,
         substeps=gr.substeps,
     )
@@ -220,15 +234,8 @@ def _ground_contact(c, x, R, ground_z, out_f, out_m):
     the NED force to out_f and the body moment to out_m; returns the number of
     points in contact.
     """
-    n = _contact_points(c, c.gear, x, R, ground_z, out_f, out_m)
-    if c.hull.shape[0] > 0:
-        n += _contact_points(c, c.hull, x, R, ground_z, out_f, out_m)
-    return n
-
-
-@njit(cache=True)
-def _contact_points(c, points, x, R, ground_z, out_f, out_m):
     n = 0
+    points = c.contact_b
     p, qv, rv = x[X_W], x[X_W + 1], x[X_W + 2]
     for k in range(points.shape[0]):
         cx, cy, cz = points[k, 0], points[k, 1], points[k, 2]
@@ -448,14 +455,9 @@ def _near_ground(c, x, env, dt):
         return False
     R = dcm_from_quat(x[X_Q], x[X_Q + 1], x[X_Q + 2], x[X_Q + 3])
     lowest = -1e300
-    for k in range(c.gear.shape[0]):
-        zk = (x[X_P + 2] + R[2, 0] * c.gear[k, 0] + R[2, 1] * c.gear[k, 1]
-              + R[2, 2] * c.gear[k, 2])
-        if zk > lowest:
-            lowest = zk
-    for k in range(c.hull.shape[0]):
-        zk = (x[X_P + 2] + R[2, 0] * c.hull[k, 0] + R[2, 1] * c.hull[k, 1]
-              + R[2, 2] * c.hull[k, 2])
+    pts = c.contact_b
+    for k in range(pts.shape[0]):
+        zk = x[X_P + 2] + R[2, 0] * pts[k, 0] + R[2, 1] * pts[k, 1] + R[2, 2] * pts[k, 2]
         if zk > lowest:
             lowest = zk
     margin = 0.01 + 2.0 * abs(x[X_V + 2]) * dt
