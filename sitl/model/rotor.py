@@ -26,6 +26,13 @@ VRS_LINEAR = _P_MINUS_2 / VRS_KAPPA - 1.0          # 0.022609: closes the gap at
 BLEND_SA = 1.0 / (2.0 * math.sqrt(2.0))             # below it the Glauert root may not be unique
 BLEND_SB = 1.0
 
+# docs/model.md §4.5 [N]: where the quasi-steady small-angle flapping theory ends.
+# Term (a) has a pole at μ = √2, which a rotor held at Ω_min (tip speed 3 m/s) meets
+# in 4.24 m/s of in-plane air; the tilt bound is 20°.  Inside the paper's envelope
+# neither is reached (μ = 0.22 at 12 m/s, |t| <= 0.15).
+MU_FLAP_MAX = 0.5
+TILT_MAX = 0.35
+
 SOLVER_MAX_ITER = 100
 # The thrust solve's secant steps converge in <= 8 iterations everywhere except
 # next to the windmill branch's square-root point (z = -2, docs/model.md §3.3), where
@@ -33,6 +40,9 @@ SOLVER_MAX_ITER = 100
 # 1e-3 (T off by 1.5e-5 N).  After this many steps the solve bisects, which
 # meets the §3.6 bracket-width rule (1e-12 T0) within 40 more steps.
 SECANT_MAX_ITER = 20
+# Exact solves (linearization) stop at a bracket of this many ulp of T0: secant steps,
+# then at most log2(1/(4 eps)) = 50 bisections, within SOLVER_MAX_ITER.
+EXACT_WIDTH_ULPS = 4.0
 
 
 @njit(cache=True)
@@ -116,24 +126,35 @@ def induced_velocity(T, V_ip, V_c, rho, A):
 
 
 @njit(cache=True)
-def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess):
+def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess, exact=False):
     """Joint BET/momentum solve (docs/model.md §3.6): returns (T, v_i).
 
     BET thrust is linear in v_i: T_BET(v_i) = T0 - K v_i.  Find the root of
     phi(T) = T - T0 + K v_i(T) on the bracket [0, T0] (phi(0) = -T0 < 0,
     phi(T0) >= 0), by secant steps from the warm start, bisecting whenever a
     step leaves the bracket.
+
+    ``exact`` (the design's linearization): ignore the warm start, start from
+    T0/2 and iterate to round-off (phi = 0 or a bracket of a few ulp), so the
+    result is a function of the arguments alone.  The simulator's stopping rule
+    |phi| < 1e-12 max(1, T0) returns the warm start itself when it is within
+    the tolerance, which loses thrust changes below it: a difference quotient
+    then carries the warm state (2.4e-3 relative in one entry at 4 m/s).
     """
     if T0 <= 0.0:                                  # past zero thrust in fast climb [N]
         return T0, 0.0
-    tol = 1e-12 * max(1.0, T0)
-    width_tol = 1e-12 * T0
+    if exact:
+        tol = 0.0
+        width_tol = EXACT_WIDTH_ULPS * 2.220446049250313e-16 * T0
+    else:
+        tol = 1e-12 * max(1.0, T0)
+        width_tol = 1e-12 * T0
     lo = 0.0
     hi = T0
     vi_hi = induced_velocity(T0, V_ip, V_c, rho, A)
     if K * vi_hi <= tol:
         return T0, vi_hi
-    x0 = T_guess if 0.0 < T_guess < T0 else 0.5 * T0
+    x0 = T_guess if (0.0 < T_guess < T0 and not exact) else 0.5 * T0
     vi0 = induced_velocity(x0, V_ip, V_c, rho, A)
     f0 = x0 - T0 + K * vi0
     # Stopping rule of docs/model.md §3.6 step 4, applied to the warm start too.  A
@@ -164,7 +185,7 @@ def solve_thrust(T0, K, V_ip, V_c, rho, A, T_guess):
             lo = x1
         else:
             hi = x1
-        if hi - lo < width_tol:
+        if hi - lo < width_tol or f1 == 0.0:
             break
         if abs(f1) < tol:
             # Converged: one more secant step costs one Glauert root and takes the
@@ -225,13 +246,15 @@ def rotor_loads(c, s, vx, vy, vz, p, q, r, omega, rho, T_guess):
     bet = 0.5 * rho * A * c.sigma * c.lift_slope
     T0 = bet * (c.theta0 * (OR * OR / 3.0 + 0.5 * V_ip2)
                 + c.theta_tw * (0.25 * OR * OR + 0.25 * V_ip2) - 0.5 * OR * V_c)
-    T, v_i = solve_thrust(T0, 0.5 * bet * OR, V_ip, V_c, rho, A, T_guess)
+    T, v_i = solve_thrust(T0, 0.5 * bet * OR, V_ip, V_c, rho, A, T_guess, c.exact_solve)
 
     lam = (V_c + v_i) / OR
     lam_i = v_i / OR
     # §3.8 in-plane H force (rotor drag), linear in v_ip.
     h_coef = -rho * A * OR * c.sigma * (0.25 * c.cd0 + 0.25 * c.lift_slope * lam
                                         * (c.theta0 + 0.5 * c.theta_tw))
+    if not c.h_force:                              # switch: no H force, no H·v_ip work
+        h_coef = 0.0
     Hx = h_coef * vx
     Hy = h_coef * vy
     # §3.7 torque from induced + profile power, less the H-force work.
@@ -240,10 +263,18 @@ def rotor_loads(c, s, vx, vy, vz, p, q, r, omega, rho, T_guess):
          + Hx * vx + Hy * vy)
     Q = P / om
 
-    # §4.2 tip-path-plane tilt vector t (points where the disk is low).
+    # §4.2 tip-path-plane tilt vector t (points where the disk is low).  The
+    # small-angle formulas hold for μ <= MU_FLAP_MAX; beyond it (slow rotors in fast
+    # in-plane air: motors off, windmilling, tumbling) terms (a), (b) and β0 see
+    # μ_f = min(μ, MU_FLAP_MAX) along the same direction (docs/model.md §4.5) [N].
     mux = vx / OR
     muy = vy / OR
     mu2 = mux * mux + muy * muy
+    if mu2 > MU_FLAP_MAX * MU_FLAP_MAX:
+        shrink = MU_FLAP_MAX / math.sqrt(mu2)
+        mux *= shrink
+        muy *= shrink
+        mu2 = MU_FLAP_MAX * MU_FLAP_MAX
     a_mu = 2.0 * (4.0 / 3.0 * c.theta0 + c.theta_tw - lam) / (1.0 - 0.5 * mu2)  # a1s/μ, Eq. (23)
     ta_x = -a_mu * mux                             # tilt back, away from the wind
     ta_y = -a_mu * muy
@@ -270,6 +301,16 @@ def rotor_loads(c, s, vx, vy, vz, p, q, r, omega, rho, T_guess):
         t0y = ta_y + tc_y
         tx = t0x + s * de * (t0y + tb_y)
         ty = t0y - s * de * (t0x + tb_x)
+    # Tilt magnitude bound of docs/model.md §4.5 [N]: the rate terms grow as 1/Ω.
+    t2 = tx * tx + ty * ty
+    if t2 > TILT_MAX * TILT_MAX:
+        shrink = TILT_MAX / math.sqrt(t2)
+        tx *= shrink
+        ty *= shrink
+
+    if not c.flapping:                             # switch: thrust along -k3, no hub moment
+        tx = 0.0
+        ty = 0.0
 
     # Eqs. (25)-(26): thrust along the TPP normal, H, hub spring moment.
     inv_n = 1.0 / math.sqrt(1.0 + tx * tx + ty * ty)
