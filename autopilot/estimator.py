@@ -262,7 +262,13 @@ class EstimatorParams:
         0.1, "s", 0.0, 0.5, "age of a GPS fix at its t_s (latency); also the fusion horizon")
     gps_pos_noise_ne_m: float = _param(0.5, "m", 0.01, 100.0,
                                        "1σ horizontal position (MODEL §9: 0.3 white + wander)")
-    gps_pos_noise_d_m: float = _param(0.8, "m", 0.01, 100.0, "1σ vertical position")
+    gps_pos_noise_d_m: float = _param(
+        0.5, "m", 0.01, 100.0, "1σ vertical position, white part (docs/model.md §9: 0.5)")
+    gps_alt_wander_m: float = _param(
+        1.0, "m", 0.0, 100.0,
+        "1σ of the slow GPS altitude error, Gauss-Markov (docs/model.md §9: 1.0), a state")
+    gps_alt_wander_tau_s: float = _param(
+        60.0, "s", 1.0, 1e5, "correlation time of that error (docs/model.md §9: 60)")
     gps_vel_noise_ne_m_s: float = _param(0.1, "m/s", 0.001, 10.0, "1σ horizontal velocity")
     gps_vel_noise_d_m_s: float = _param(0.15, "m/s", 0.001, 10.0, "1σ vertical velocity")
     gps_min_fix_type: int = _param(3, "-", 2, 6, "lowest fix_type used (3 = 3D)")
@@ -458,10 +464,10 @@ class Estimator:
         self._corr = [0.0, 0.0, 0.0]      # Σ attitude corrections injected (NED rotation vector)
         self._a_rot = (0.0, 0.0, 0.0)     # R f + g e3 of the latest frame
         # navigation: delayed (horizon) and now states per axis [p, v, b]; D axis adds o
-        self._xd = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
-        self._xn = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
+        self._xd = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
+        self._xn = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
         self._Ph = [[0.0] * 3 for _ in range(3)]     # shared by N and E
-        self._Pv = [[0.0] * 4 for _ in range(4)]
+        self._Pv = [[0.0] * 5 for _ in range(5)]     # D axis: p, v, b, o (baro), g (GPS alt)
         self._h_init = False          # horizontal p, v taken from GPS
         self._d_gps_init = False      # vertical p, v taken from GPS
         self._baro_init = False
@@ -705,7 +711,8 @@ class Estimator:
             elif name == "h":
                 sh = max(sh, v)
             else:
-                sv = max(sv, v)
+                # epv covers white noise and the slow error; the latter is the state g
+                sv = max(sv, math.sqrt(max(v * v - p.gps_alt_wander_m ** 2, 0.0)))
         if self._home is None:
             self._home = (lat, lon, alt, math.cos(lat * _DEG))
             _LOG.info("home set from GPS: %.7f %.7f %.2f m", lat, lon, alt)
@@ -879,14 +886,17 @@ class Estimator:
         self._bg = [0.0, 0.0, 0.0]
         self._ba = [0.0, 0.0]
         # navigation: at rest (0.5 m/s 1σ) at the alignment point; the horizontal position
-        # is unknown (1 km 1σ) until the first GPS fix resets it, the vertical one is
-        # relative to the alignment point (1 m 1σ) and the baro offset waits for its sample
-        self._xd = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
-        self._xn = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
+        # is unknown (1 km 1σ) until the first GPS fix resets it; the vertical one is the
+        # origin of the height (0 by definition, 1 cm 1σ: the height is measured from where
+        # the vehicle aligned, as PX4's local z from where EKF2 started) and the baro
+        # offset waits for its sample
+        self._xd = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
+        self._xn = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
         sb2 = p.nav_init_accel_bias_sigma_m_s2 ** 2
         self._Ph = [[1e6, 0.0, 0.0], [0.0, 0.25, 0.0], [0.0, 0.0, sb2]]
-        self._Pv = [[1.0, 0.0, 0.0, 0.0], [0.0, 0.25, 0.0, 0.0], [0.0, 0.0, sb2, 0.0],
-                    [0.0, 0.0, 0.0, 1e6]]
+        self._Pv = [[1e-4, 0.0, 0.0, 0.0, 0.0], [0.0, 0.25, 0.0, 0.0, 0.0],
+                    [0.0, 0.0, sb2, 0.0, 0.0], [0.0, 0.0, 0.0, 1e6, 0.0],
+                    [0.0, 0.0, 0.0, 0.0, 0.0]]
         self._aligned = True
         _LOG.info("aligned at t=%.3f s: roll %.2f° pitch %.2f° yaw %.2f°%s", t, roll / _DEG,
                   pitch / _DEG, yaw / _DEG, "" if with_mag else " (no magnetometer)")
@@ -1084,6 +1094,7 @@ class Estimator:
                 acc = a - x[2]
                 x[0] += x[1] * dt + acc * h2
                 x[1] += acc * dt
+            self._xd[2][4] *= 1.0 - dt / self._prm.gps_alt_wander_tau_s    # Gauss-Markov
             self._propagate_nav_cov(dt)
             w = self._win
             if w is not None:
@@ -1107,13 +1118,14 @@ class Estimator:
             self._fuse_gps(gm, t_e)
 
     def _propagate_nav_cov(self, dt: float) -> None:
-        """P ← Φ P Φᵀ + Q for [p, v, b] (and o on D) with p' = v, v' = a − b."""
+        """P ← Φ P Φᵀ + Q for [p, v, b] (and o, g on D) with p' = v, v' = a − b, o' = w_o,
+        g' = −g/τ + w_g (the exponential to first order: dt/τ ≤ 1e-4)."""
         p = self._prm
         c = -0.5 * dt * dt
         d = -dt
         qv = (p.nav_accel_noise_m_s2_rthz ** 2) * dt
         for P, qb, n in ((self._Ph, p.nav_accel_bias_walk_ne_m_s3_rthz, 3),
-                         (self._Pv, p.nav_accel_bias_walk_d_m_s3_rthz, 4)):
+                         (self._Pv, p.nav_accel_bias_walk_d_m_s3_rthz, 5)):
             P0, P1, P2 = P[0], P[1], P[2]
             # M = Φ P (rows p, v; row b unchanged)
             M0 = [P0[j] + dt * P1[j] + c * P2[j] for j in range(n)]
@@ -1128,11 +1140,21 @@ class Estimator:
             P1[1] = vv + qv
             P1[2] = P2[1] = M1[2]
             P2[2] += (qb * qb) * dt
-            if n == 4:
-                P3 = P[3]
+            if n == 5:
+                P3, P4 = P[3], P[4]
                 P0[3] = P3[0] = M0[3]
                 P1[3] = P3[1] = M1[3]
                 P3[3] += (p.baro_drift_m_rts ** 2) * dt
+                # g decays by φ = 1 − dt/τ; its stationary variance is 2σ² in the home
+                # frame (the error relative to the first fix, see _fuse_gps)
+                tau = p.gps_alt_wander_tau_s
+                phi = 1.0 - dt / tau
+                P0[4] = P4[0] = phi * M0[4]
+                P1[4] = P4[1] = phi * M1[4]
+                P2[4] = P4[2] = phi * P2[4]
+                P3[4] = P4[3] = phi * P3[4]
+                s2 = 2.0 * p.gps_alt_wander_m ** 2
+                P4[4] = phi * phi * P4[4] + s2 * (2.0 * dt / tau)
 
     def _apply_nav(self, axis: int, delta: Sequence[float], t_e: float) -> None:
         """Add δx to the delayed state of one axis and Φ(τ) δx to the current state."""
@@ -1145,8 +1167,8 @@ class Estimator:
         xn[0] += dp + tau * dv - 0.5 * tau * tau * db
         xn[1] += dv - tau * db
         xn[2] += db
-        if len(delta) == 4:
-            xn[3] += delta[3]
+        if len(delta) > 3:
+            xn[3] += delta[3]       # the baro offset; g (delta[4]) lives at the horizon only
 
     def _fuse_baro(self, z: float, t_e: float) -> None:
         p = self._prm
@@ -1158,12 +1180,12 @@ class Estimator:
             self._xn[2][3] = xd[3]
             r = p.baro_noise_m ** 2
             P[3][3] = P[0][0] + r
-            for i in range(3):
+            for i in (0, 1, 2, 4):
                 P[i][3] = P[3][i] = P[i][0]
             self._baro_init = True
             return
         y = z - (-xd[0] + xd[3])
-        K, ratio, ok = _kf_scalar(P, (-1.0, 0.0, 0.0, 1.0), y, p.baro_noise_m ** 2,
+        K, ratio, ok = _kf_scalar(P, (-1.0, 0.0, 0.0, 1.0, 0.0), y, p.baro_noise_m ** 2,
                                   p.gate_baro_sigma)
         self._note_ratio("baro", ratio, t_e)
         if ok:
@@ -1230,17 +1252,32 @@ class Estimator:
         # ---- vertical ----
         since = self._rej_since["gps_d"]
         xv = xd[2]
+        if not self._d_gps_init and self._Pv[0][0] < rp_d:
+            # The height reference is the alignment point, carried by the barometer (or
+            # still by the alignment itself): the first fix only names its altitude (home).  In that frame the GPS altitude
+            # error is g = (w − w₀) − n₀: it starts at the white noise n₀ of the home fix
+            # and wanders (variance towards 2σ²) as the receiver's slow error w moves.
+            self._apply_nav(2, [0.0, 0.0, 0.0, 0.0, -xv[4]], t_e)
+            P = self._Pv
+            for i in range(5):
+                P[i][4] = P[4][i] = 0.0
+            P[4][4] = rp_d
+            self._d_gps_init = True
+            self._rej_since["gps_d"] = since = None
         if not self._d_gps_init or (since is not None and t_e - since > p.gps_reset_after_s):
             if self._d_gps_init:
                 self._gate_count("gps_reset_d")
             dp = zd - xv[0]
-            # keep baro_alt = −p_d + o consistent through the jump
-            self._apply_nav(2, [dp, vd - xv[1], 0.0, dp if self._baro_init else 0.0], t_e)
+            # keep baro_alt = −p_d + o consistent through the jump; the slow GPS error g
+            # restarts at 0 (the white error of this fix is in p_d)
+            self._apply_nav(2, [dp, vd - xv[1], 0.0, dp if self._baro_init else 0.0,
+                                -xv[4]], t_e)
             P = self._Pv
             Pb = P[2][2]
             Po = P[3][3]
-            self._Pv = [[rp_d, 0.0, 0.0, 0.0], [0.0, rv_d, 0.0, 0.0], [0.0, 0.0, Pb, 0.0],
-                        [0.0, 0.0, 0.0, Po]]
+            self._Pv = [[rp_d, 0.0, 0.0, 0.0, 0.0], [0.0, rv_d, 0.0, 0.0, 0.0],
+                        [0.0, 0.0, Pb, 0.0, 0.0], [0.0, 0.0, 0.0, Po, 0.0],
+                        [0.0, 0.0, 0.0, 0.0, 0.0]]
             if self._baro_init:
                 r = p.baro_noise_m ** 2
                 self._Pv[3][3] = rp_d + r
@@ -1252,8 +1289,13 @@ class Estimator:
             ok_all = True
             for key, idx, r, gate, z in (("gps_pos_d", 0, rp_d, p.gate_gps_pos_sigma, zd),
                                          ("gps_vel_d", 1, rv_d, p.gate_gps_vel_sigma, vd)):
-                y = z - xv[idx]
-                h = (1.0, 0.0, 0.0, 0.0) if idx == 0 else (0.0, 1.0, 0.0, 0.0)
+                # GPS altitude: p_d + g + white noise; velocity: v_d + white noise
+                if idx == 0:
+                    y = z - xv[0] - xv[4]
+                    h = (1.0, 0.0, 0.0, 0.0, 1.0)
+                else:
+                    y = z - xv[1]
+                    h = (0.0, 1.0, 0.0, 0.0, 0.0)
                 K, ratio, ok = _kf_scalar(P, h, y, r, gate)
                 self._note_ratio(key, ratio, t_e)
                 if ok:

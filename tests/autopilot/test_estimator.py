@@ -247,10 +247,14 @@ def euler321(R: np.ndarray) -> np.ndarray:
 
 
 def truth_in_est_frame(tr: Truth, r: Run) -> np.ndarray:
-    """True position expressed about the estimator's home (its first GPS fix)."""
-    lat, lon, alt = r.home
+    """True position expressed about the estimator's origin.
+
+    Horizontally the origin is the home, the first GPS fix; vertically it is where the
+    vehicle aligned (the truth's start, height 0): the home fix only names its altitude.
+    """
+    lat, lon, _ = r.home
     off = np.array([(lat - LAT0) * K_DEG, (lon - LON0) * K_DEG * math.cos(math.radians(LAT0)),
-                    -(alt - ALT0)])
+                    0.0])
     return tr.p - off
 
 
