@@ -26,7 +26,7 @@ import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
 from .attitude import dcm_from_quat
-from .commander import EARTH_RADIUS_M, Commander
+from .commander import EARTH_RADIUS_M, LANDED_ON_GROUND, Commander
 from .control import LqrController
 from .control_log import ControlLog
 from .rotor_filter import RotorSpeedFilter
@@ -208,6 +208,8 @@ class Autopilot:
         self.last_frame_us = t_us
         self.frames += 1
         if isinstance(self.source, EkfSource):
+            # the land detector's word, for the EKF's zero-velocity update at rest
+            self.source.est.set_landed(self.commander.landed_state == LANDED_ON_GROUND)
             self.source.on_sensor(m)
         if self._rpm_fresh:
             self._rpm_fresh = False

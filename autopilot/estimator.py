@@ -32,7 +32,9 @@ API
 * ``health(t_s=None)`` → :class:`EstimatorHealth` (aligned, attitude_ok,
   velocity_ok, position_ok, gps_ok, home_set, converged, test ratios, sigmas,
   counters, reasons);
-* ``set_home(lat_deg, lon_deg, alt_m)``, ``reset(keep_home=False)``.
+* ``set_home(lat_deg, lon_deg, alt_m)``, ``reset(keep_home=False)``;
+* ``set_landed(landed)``: the land detector's word, for the zero-velocity update
+  at rest without GPS (see ``_zero_velocity``).
 
 Wiring
 ------
@@ -133,8 +135,11 @@ Health
 alignment and small tilt and heading covariances; ``position_ok`` needs a home,
 a GPS fix fused within ``gps_timeout_s`` and a small position covariance;
 ``converged`` additionally needs the gyro-bias covariance down and every
-innovation test ratio (low-passed over ``test_ratio_filter_tau_s``, starting at
-1) below ``converged_test_ratio``, so it is False for the first seconds.
+innovation test ratio, seen for at least ``converged_min_history_s`` and averaged
+(a running mean, then low-passed over ``test_ratio_filter_tau_s``), below
+``converged_test_ratio``.  The gyro bias starts from the mean gyro of the static
+alignment window when that window was still (1σ = noise density / √T), so the
+bias covariance is down at once on a vehicle at rest; it is not waited for.
 ``reasons`` lists, in words short enough for a STATUSTEXT, every check that
 fails.  A non-finite or out-of-range input is dropped and counted in
 ``rejected_inputs``; it never reaches the state.
@@ -193,9 +198,14 @@ class EstimatorParams:
         0.2, "rad/s", 0.001, 5.0, "‖gyro‖ above which a frame is not static (window restarts)")
     align_mag_timeout_s: float = _param(
         2.0, "s", 0.0, 60.0, "align without heading if no magnetometer sample by then")
+    align_gyro_still_factor: float = _param(
+        2.0, "-", 1.0, 100.0,
+        "the window's gyro mean is the initial bias only if each axis spreads less than this "
+        "× the gyro noise per sample (gyro_noise_rad_s_rthz, itself ×2 the sensor's)")
     init_tilt_sigma_rad: float = _param(0.03, "rad", 1e-4, 1.0, "1σ tilt after alignment")
     init_heading_sigma_rad: float = _param(0.1, "rad", 1e-4, 4.0, "1σ heading after alignment")
-    init_gyro_bias_sigma_rad_s: float = _param(0.005, "rad/s", 1e-5, 0.5, "1σ initial gyro bias")
+    init_gyro_bias_sigma_rad_s: float = _param(
+        0.005, "rad/s", 1e-5, 0.5, "1σ gyro bias prior (when the alignment window was not still)")
     init_accel_bias_sigma_m_s2: float = _param(
         0.05, "m/s^2", 1e-5, 5.0, "1σ initial accelerometer bias, body x and y (MODEL §9: ±0.05)")
 
@@ -281,6 +291,24 @@ class EstimatorParams:
     gate_gps_pos_sigma: float = _param(5.0, "σ", 1.0, 100.0, "innovation gate, GPS position")
     gate_gps_vel_sigma: float = _param(5.0, "σ", 1.0, 100.0, "innovation gate, GPS velocity")
 
+    # --- at rest without aiding: zero-velocity fusion ----------------------------------------
+    at_rest_gyro_max_rad_s: float = _param(
+        0.0125, "rad/s", 1e-4, 1.0,
+        "at rest: ‖gyro − bias‖ below this on every frame (4 × the filter's per-frame gyro "
+        "noise; a hover shows ~0.02 rad/s per axis)")
+    at_rest_accel_max_m_s2: float = _param(
+        0.2, "m/s^2", 1e-3, 5.0, "at rest: |‖f‖ − g| below this on every frame (6σ of the "
+                                  "accel noise per frame)")
+    at_rest_min_s: float = _param(1.0, "s", 0.0, 60.0, "at rest after this long still")
+    at_rest_speed_max_m_s: float = _param(
+        1.0, "m/s", 0.0, 100.0,
+        "unless told landed (set_landed), zero velocity only below this estimated speed: a "
+        "cruise at constant velocity is IMU-still too")
+    zero_velocity_noise_m_s: float = _param(
+        0.05, "m/s", 1e-3, 10.0, "1σ of the zero-velocity measurement at rest (no GPS)")
+    zero_velocity_interval_s: float = _param(
+        0.1, "s", 0.004, 10.0, "zero velocity is fused this often while at rest without GPS")
+
     # --- barometer --------------------------------------------------------------------------
     baro_noise_m: float = _param(0.2, "m", 0.001, 100.0, "1σ pressure altitude (MODEL §9: 0.12)")
     gate_baro_sigma: float = _param(5.0, "σ", 1.0, 100.0, "innovation gate, barometer")
@@ -306,8 +334,12 @@ class EstimatorParams:
     converged_vel_sigma_m_s: float = _param(0.2, "m/s", 0.001, 10.0, "converged: 1σ velocity below")
     converged_test_ratio: float = _param(
         0.3, "-", 0.01, 1.0, "converged: every low-passed innovation test ratio below")
-    test_ratio_filter_tau_s: float = _param(2.0, "s", 0.01, 600.0,
-                                            "time constant of the low-passed test ratios")
+    test_ratio_filter_tau_s: float = _param(
+        2.0, "s", 0.01, 600.0,
+        "time constant of the low-passed test ratios (a running mean over a shorter history)")
+    converged_min_history_s: float = _param(
+        1.0, "s", 0.0, 600.0,
+        "converged: each checked measurement has test ratios over at least this long")
 
     # --- input sanity (checked at the wire) ----------------------------------------------
     imu_dt_max_s: float = _param(0.05, "s", 1e-3, 1.0, "longer IMU gaps propagate at most this")
@@ -367,7 +399,7 @@ class EstimatorHealth:
 
     Test ratios are innovation² / (gate² · innovation variance): above 1 the
     measurement was rejected.  ``test_ratios`` holds the latest value per
-    measurement, ``test_ratios_filtered`` the low-passed one (starting at 1).
+    measurement, ``test_ratios_filtered`` the averaged one (1 before any).
     Sigmas are 1σ from the covariances.  ``reasons`` names each failing check.
     """
 
@@ -390,6 +422,8 @@ class EstimatorHealth:
     rejected_inputs: dict[str, int]
     innovation_rejections: dict[str, int]
     reasons: list[str]
+    at_rest: bool = False               # the IMU has been still for at_rest_min_s
+    zero_velocity_fusions: int = 0      # zero-velocity updates made (at rest, no GPS)
 
 
 _RATIO_KEYS = ("accel", "mag", "gps_tilt", "gps_pos_ne", "gps_pos_d", "gps_vel_ne", "gps_vel_d",
@@ -443,6 +477,7 @@ class Estimator:
         if not isinstance(params, EstimatorParams):
             raise TypeError(f"params must be EstimatorParams, not {type(params).__name__}")
         self._prm = params
+        self._rest_w2 = params.at_rest_gyro_max_rad_s ** 2
         self._home: tuple[float, float, float, float] | None = None
         self.reset()
 
@@ -453,7 +488,8 @@ class Estimator:
             self._home = None
         self._t_imu: float | None = None
         self._aligned = False
-        self._al = [0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, None]   # n_f, Σf, n_m, Σm, t0
+        # alignment sums: n_f, Σf (3), n_m, Σm (3), t0, Σw (3), Σw² (3)
+        self._al = [0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, None, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         self._heading_known = False
         # attitude: nominal state, error covariance [δθ_ned, δb_g, δb_a(x, y)]
         self._q = [1.0, 0.0, 0.0, 0.0]
@@ -480,11 +516,16 @@ class Estimator:
         self._gps_fix: tuple[int, int] | None = None
         self._win: list | None = None             # GPS tilt window
         self._a_kin_lp = [0.0, 0.0, 0.0]   # low-passed a_rot − b, manoeuvre indicator
+        self._still_since: float | None = None    # IMU still on every frame since then
+        self._t_zero_vel: float = -math.inf      # horizon time of the last zero-velocity fusion
+        self._n_zero_vel = 0
+        self._landed = False
         self._rej_since = {"accel": None, "mag": None, "gps_h": None, "gps_d": None}
         # health bookkeeping
         self._ratio = {k: 0.0 for k in _RATIO_KEYS}
         self._ratio_f = {k: 1.0 for k in _RATIO_KEYS}
         self._ratio_t: dict[str, float | None] = {k: None for k in _RATIO_KEYS}
+        self._ratio_t0: dict[str, float] = {}      # time of the first ratio per key
         self._bad: dict[str, int] = {}
         self._gated: dict[str, int] = {}
 
@@ -502,6 +543,14 @@ class Estimator:
                 x[2][0] -= dd
                 x[2][3] -= dd        # baro_alt = −p_d + o is invariant
         self._home = new
+
+    def set_landed(self, landed: bool) -> None:
+        """The land detector's word: on the ground (True) or not known to be (False).
+
+        Only the zero-velocity update uses it: landed, a still IMU is enough; otherwise
+        the estimated speed must also be below ``at_rest_speed_max_m_s``.
+        """
+        self._landed = bool(landed)
 
     # ------------------------------------------------------------------ inputs
     def _count(self, key: str) -> None:
@@ -635,6 +684,12 @@ class Estimator:
             fused |= self._fuse_mag(dxa, R, mag, t)
         if fused:
             R = self._inject_attitude(dxa)
+        # at rest: the IMU still on every frame (checked now, used at the horizon)
+        if dev < p.at_rest_accel_max_m_s2 and ox * ox + oy * oy + oz * oz < self._rest_w2:
+            if self._still_since is None:
+                self._still_since = t
+        else:
+            self._still_since = None
 
         # ---- navigation: rotate the specific force, predict now, buffer, run the horizon ---
         an = R[0] * fx + R[1] * fy + R[2] * fz
@@ -808,7 +863,10 @@ class Estimator:
             for key, label in (("accel", "accel"), ("mag", "mag"), ("gps_pos_ne", "GPS pos"),
                                ("gps_pos_d", "GPS alt"), ("gps_vel_ne", "GPS vel"),
                                ("baro", "baro")):
-                if rf[key] > p.converged_test_ratio:
+                t0 = self._ratio_t0.get(key)
+                if t0 is None or t is None or t - t0 < p.converged_min_history_s:
+                    conv_reasons.append(f"EKF: {label} innovations not checked yet")
+                elif rf[key] > p.converged_test_ratio:
                     conv_reasons.append(f"EKF: {label} innovations high ({rf[key]:.2f})")
         reasons.extend(conv_reasons)
         converged = attitude_ok and position_ok and velocity_ok and not conv_reasons
@@ -819,7 +877,10 @@ class Estimator:
             tilt_sigma_rad=tilt_sig, heading_sigma_rad=head_sig, gyro_bias_sigma_rad_s=bias_sig,
             pos_sigma_ne_m=pos_ne, pos_sigma_d_m=pos_d, vel_sigma_m_s=vel_sig,
             gps_age_s=gps_age, rejected_inputs=dict(self._bad),
-            innovation_rejections=dict(self._gated), reasons=reasons)
+            innovation_rejections=dict(self._gated), reasons=reasons,
+            at_rest=(self._still_since is not None and t is not None
+                     and t - self._still_since >= p.at_rest_min_s),
+            zero_velocity_fusions=self._n_zero_vel)
 
     def _fix_reason(self) -> str | None:
         p = self._prm
@@ -842,7 +903,7 @@ class Estimator:
         if not static:
             if al[0]:
                 self._count("align_restart")
-            self._al = [0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, None]
+            self._al = [0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, None, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
             return
         if al[8] is None:
             al[8] = t
@@ -850,6 +911,12 @@ class Estimator:
         al[1] += fx
         al[2] += fy
         al[3] += fz
+        al[9] += wx
+        al[10] += wy
+        al[11] += wz
+        al[12] += wx * wx
+        al[13] += wy * wy
+        al[14] += wz * wz
         if mag is not None:
             al[4] += 1
             al[5] += mag[0]
@@ -879,11 +946,12 @@ class Estimator:
         Pa = [[0.0] * 8 for _ in range(8)]
         Pa[0][0] = Pa[1][1] = p.init_tilt_sigma_rad ** 2
         Pa[2][2] = p.init_heading_sigma_rad ** 2 if with_mag else math.pi ** 2
+        bg, sb = self._align_gyro_bias(t)
         for i in (3, 4, 5):
-            Pa[i][i] = p.init_gyro_bias_sigma_rad_s ** 2
+            Pa[i][i] = sb * sb
         Pa[6][6] = Pa[7][7] = p.init_accel_bias_sigma_m_s2 ** 2
         self._Pa = Pa
-        self._bg = [0.0, 0.0, 0.0]
+        self._bg = bg
         self._ba = [0.0, 0.0]
         # navigation: at rest (0.5 m/s 1σ) at the alignment point; the horizontal position
         # is unknown (1 km 1σ) until the first GPS fix resets it; the vertical one is the
@@ -900,6 +968,34 @@ class Estimator:
         self._aligned = True
         _LOG.info("aligned at t=%.3f s: roll %.2f° pitch %.2f° yaw %.2f°%s", t, roll / _DEG,
                   pitch / _DEG, yaw / _DEG, "" if with_mag else " (no magnetometer)")
+
+    def _align_gyro_bias(self, t: float) -> tuple[list[float], float]:
+        """Gyro bias and its 1σ from the static alignment window, or (0, prior) if it moved.
+
+        At rest the gyro reads its bias plus white noise (the earth's rate, 7e-5 rad/s at
+        most, is below the noise of a MEMS gyro and not modelled): the window mean
+        estimates the bias with 1σ = N_g / √T.  It is used only if the window really was
+        still: every axis's sample spread within ``align_gyro_still_factor`` × the noise
+        per sample and the mean within 3σ of the bias prior; otherwise a slow rotation
+        (a vehicle carried by hand) would be taken for bias, and the prior is kept.
+        """
+        p = self._prm
+        al = self._al
+        n = al[0]
+        T = t - al[8]
+        if n < 10 or T <= 0.0:
+            return [0.0, 0.0, 0.0], p.init_gyro_bias_sigma_rad_s
+        dt = T / max(n - 1, 1)
+        noise = p.gyro_noise_rad_s_rthz / math.sqrt(dt)            # 1σ per sample
+        mean = [al[9] / n, al[10] / n, al[11] / n]
+        for i in range(3):
+            var = max(al[12 + i] / n - mean[i] * mean[i], 0.0)
+            if (var > (p.align_gyro_still_factor * noise) ** 2
+                    or abs(mean[i]) > 3.0 * p.init_gyro_bias_sigma_rad_s):
+                self._count("align_gyro_not_still")
+                return [0.0, 0.0, 0.0], p.init_gyro_bias_sigma_rad_s
+        sigma = p.gyro_noise_rad_s_rthz / math.sqrt(T)
+        return mean, min(sigma, p.init_gyro_bias_sigma_rad_s)
 
     # ------------------------------------------------------------------ attitude filter
     def _propagate_attitude_cov(self, R, dt: float) -> None:
@@ -1107,6 +1203,9 @@ class Estimator:
                 w[10] += dt
         if baro is not None:
             self._fuse_baro(baro, t_e)
+        ss = self._still_since
+        if ss is not None and t_e - self._t_zero_vel >= self._prm.zero_velocity_interval_s:
+            self._zero_velocity(ss, t_e)
         pend = self._gps_pending
         while pend and pend[0][0] <= t_e + 0.5 * dt + 1e-9:
             gm = pend.popleft()
@@ -1116,6 +1215,39 @@ class Estimator:
                 self._count("gps_stale")
                 continue
             self._fuse_gps(gm, t_e)
+
+    def _zero_velocity(self, still_since: float, t_e: float) -> None:
+        """At rest without GPS velocity: fuse v_ned = 0 (as EKF2's zero-velocity update).
+
+        Without aiding the velocity would integrate the tilt and bias errors (metres of
+        drift a minute); standing still, the IMU says it is 0.  Only while no GPS velocity
+        was fused for ``gps_timeout_s``: with GPS, the GPS knows better than a still IMU,
+        which cannot tell rest from a drift at constant velocity.  The still interval must
+        cover the horizon frame (it is ``gps_delay_s`` old) by ``at_rest_min_s``.
+        """
+        p = self._prm
+        tv = self._t_gps_vel_fused
+        if self._t_imu is None or (tv is not None and self._t_imu - tv < p.gps_timeout_s):
+            return
+        if t_e - still_since < p.at_rest_min_s:
+            return
+        if not self._landed:
+            xn = self._xn
+            v2 = xn[0][1] ** 2 + xn[1][1] ** 2 + xn[2][1] ** 2
+            if v2 > p.at_rest_speed_max_m_s ** 2:
+                return
+        self._t_zero_vel = t_e
+        r = p.zero_velocity_noise_m_s ** 2
+        xd = self._xd
+        # N and E share one covariance and one gain (the gain does not depend on y)
+        K, _, _ = _kf_scalar(self._Ph, (0.0, 1.0, 0.0), 0.0, r, 1.0, force=True)
+        for axis in (0, 1):
+            y = -xd[axis][1]
+            self._apply_nav(axis, [k * y for k in K], t_e)
+        y = -xd[2][1]
+        K, _, _ = _kf_scalar(self._Pv, (0.0, 1.0, 0.0, 0.0, 0.0), y, r, 1.0, force=True)
+        self._apply_nav(2, [k * y for k in K], t_e)
+        self._n_zero_vel += 1
 
     def _propagate_nav_cov(self, dt: float) -> None:
         """P ← Φ P Φᵀ + Q for [p, v, b] (and o, g on D) with p' = v, v' = a − b, o' = w_o,
@@ -1372,10 +1504,17 @@ class Estimator:
         self._ratio[key] = ratio
         t0 = self._ratio_t[key]
         self._ratio_t[key] = t
-        if t0 is None:
-            return
-        a = min(1.0, max(t - t0, 0.0) / self._prm.test_ratio_filter_tau_s)
         rf = self._ratio_f
+        if t0 is None:
+            self._ratio_t0[key] = t
+            return
+        # a running mean until the history is one time constant long, then the
+        # low-pass: the filtered ratio is an average of what was seen, not a fixed wait
+        # from its start value
+        dt = max(t - t0, 0.0)
+        span = t - self._ratio_t0[key]
+        tau = self._prm.test_ratio_filter_tau_s
+        a = min(1.0, dt / min(tau, span)) if span > 0.0 else 1.0
         rf[key] += a * (min(ratio, 10.0) - rf[key])
 
 

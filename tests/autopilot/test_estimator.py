@@ -321,6 +321,40 @@ def test_gyro_bias_estimated(static_run):
     assert np.all(np.abs(r.bias[k30]) > 0.002)
 
 
+def test_alignment_takes_the_gyro_bias_from_a_still_window(static_run):
+    tr, _, r = static_run
+    prm = EstimatorParams()
+    k = next(k for k in sorted(r.health) if r.health[k].aligned)
+    h = r.health[k]
+    # 1σ = N_g / √T with the filter's density (2e-4 rad/s/√Hz, twice the sensor's) over
+    # the 0.2 s window: 4.5e-4 rad/s; the window is 0.2 s to within one 4 ms frame (2 %)
+    sigma = prm.gyro_noise_rad_s_rthz / math.sqrt(prm.align_time_s)
+    assert h.gyro_bias_sigma_rad_s == pytest.approx(sigma, rel=0.03)
+    assert h.gyro_bias_sigma_rad_s < prm.converged_gyro_bias_sigma_rad_s
+    # the sensor's own density gives half that σ: 3 reported σ is a 6σ bound on the truth
+    err = np.abs(r.bias[k] - tr.bias_g[k])
+    assert np.max(err) < 3.0 * h.gyro_bias_sigma_rad_s
+    assert np.all(np.abs(r.bias[k]) > 0.002)       # it started 0.003 rad/s off per axis
+
+
+def test_alignment_keeps_the_bias_prior_when_the_window_was_not_still():
+    tr, se = scenario("static", 12.0, seed=11)
+
+    def wobble(k, acc, gyr, mag, baro, est):
+        # a hand-held wobble inside the static thresholds: 0.02 rad/s at 3 Hz on x,
+        # a spread of 0.014 rad/s, over 2 × the 3.2e-3 rad/s the filter expects per frame
+        if tr.t[k] < 1.0:
+            gyr = (gyr[0] + 0.02 * math.sin(2 * math.pi * 3.0 * tr.t[k]), gyr[1], gyr[2])
+        return acc, gyr, mag, baro
+
+    r = run(tr, se, tamper=wobble, health_every=1)
+    k = next(k for k in sorted(r.health) if r.health[k].aligned)
+    assert r.health[k].gyro_bias_sigma_rad_s == pytest.approx(
+        EstimatorParams().init_gyro_bias_sigma_rad_s)
+    assert r.health[k].rejected_inputs.get("align_gyro_not_still", 0) >= 1
+    assert not r.health[k].converged
+
+
 def test_hover_position_velocity(static_run):
     tr, _, r = static_run
     m = window(tr, 10.0, 45.0)
@@ -420,11 +454,18 @@ def test_health_convergence(static_run):
     h0 = r.health[ks[0]]
     assert not h0.aligned and not h0.converged and not h0.attitude_ok
     assert "EKF: attitude not aligned (need static IMU+mag)" in h0.reasons
-    early = [r.health[k] for k in ks if tr.t[k] <= 3.0]
+    prm = EstimatorParams()
+    # never before every checked measurement has a history of converged_min_history_s
+    # after the alignment (the first GPS fix is fused 0.1 s after it arrives)
+    t_earliest = prm.align_time_s + prm.converged_min_history_s
+    early = [r.health[k] for k in ks if tr.t[k] < t_earliest]
     assert not any(h.converged for h in early)
     assert any(h.attitude_ok for h in early)           # attitude is usable quickly
     t_conv = next(tr.t[k] for k in ks if r.health[k].converged)
-    assert 3.0 < t_conv < 15.0
+    # at rest the gyro bias comes from the alignment window, and the test ratios are
+    # averages of what was seen: nothing else to wait for than that history, the GPS
+    # delay and one health sample (0.1 s)
+    assert t_earliest <= t_conv < t_earliest + prm.gps_delay_s + 0.3
     late = [r.health[k] for k in ks if tr.t[k] >= 15.0]
     assert all(h.converged and h.position_ok and h.velocity_ok and h.gps_ok for h in late)
     assert all(h.reasons == [] for h in late)
