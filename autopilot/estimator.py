@@ -478,6 +478,12 @@ class Estimator:
             raise TypeError(f"params must be EstimatorParams, not {type(params).__name__}")
         self._prm = params
         self._rest_w2 = params.at_rest_gyro_max_rad_s ** 2
+        # process noise densities of the navigation filter (per second), and 1/τ of g
+        self._nav_q = (params.nav_accel_noise_m_s2_rthz ** 2,
+                       params.nav_accel_bias_walk_ne_m_s3_rthz ** 2,
+                       params.nav_accel_bias_walk_d_m_s3_rthz ** 2, params.baro_drift_m_rts ** 2,
+                       2.0 * params.gps_alt_wander_m ** 2 * 2.0 / params.gps_alt_wander_tau_s,
+                       1.0 / params.gps_alt_wander_tau_s)
         self._home: tuple[float, float, float, float] | None = None
         self.reset()
 
@@ -1190,7 +1196,7 @@ class Estimator:
                 acc = a - x[2]
                 x[0] += x[1] * dt + acc * h2
                 x[1] += acc * dt
-            self._xd[2][4] *= 1.0 - dt / self._prm.gps_alt_wander_tau_s    # Gauss-Markov
+            self._xd[2][4] *= 1.0 - dt * self._nav_q[5]        # g: Gauss-Markov
             self._propagate_nav_cov(dt)
             w = self._win
             if w is not None:
@@ -1251,42 +1257,45 @@ class Estimator:
 
     def _propagate_nav_cov(self, dt: float) -> None:
         """P ← Φ P Φᵀ + Q for [p, v, b] (and o, g on D) with p' = v, v' = a − b, o' = w_o,
-        g' = −g/τ + w_g (the exponential to first order: dt/τ ≤ 1e-4)."""
-        p = self._prm
+        g' = −g/τ + w_g (the exponential to first order: dt/τ ≤ 1e-4).
+
+        Written out per entry (P symmetric): with c = −dt²/2, Φ = [[1, dt, c], [0, 1, −dt],
+        [0, 0, 1]] on [p, v, b], identity on o and φ = 1 − dt/τ on g.  The stationary
+        variance of g is 2σ² in the home frame (the error relative to the first fix, see
+        _fuse_gps).
+        """
+        qv, qbh, qbd, qo, qg, itau = self._nav_q
+        qv *= dt
         c = -0.5 * dt * dt
-        d = -dt
-        qv = (p.nav_accel_noise_m_s2_rthz ** 2) * dt
-        for P, qb, n in ((self._Ph, p.nav_accel_bias_walk_ne_m_s3_rthz, 3),
-                         (self._Pv, p.nav_accel_bias_walk_d_m_s3_rthz, 5)):
+        for P in (self._Ph, self._Pv):
             P0, P1, P2 = P[0], P[1], P[2]
-            # M = Φ P (rows p, v; row b unchanged)
-            M0 = [P0[j] + dt * P1[j] + c * P2[j] for j in range(n)]
-            M1 = [P1[j] + d * P2[j] for j in range(n)]
-            # P' = M Φᵀ
-            pp = M0[0] + dt * M0[1] + c * M0[2]
-            pv = M0[1] + d * M0[2]
-            vv = M1[1] + d * M1[2]
-            P0[0] = pp
-            P0[1] = P1[0] = pv
-            P0[2] = P2[0] = M0[2]
-            P1[1] = vv + qv
-            P1[2] = P2[1] = M1[2]
-            P2[2] += (qb * qb) * dt
-            if n == 5:
-                P3, P4 = P[3], P[4]
-                P0[3] = P3[0] = M0[3]
-                P1[3] = P3[1] = M1[3]
-                P3[3] += (p.baro_drift_m_rts ** 2) * dt
-                # g decays by φ = 1 − dt/τ; its stationary variance is 2σ² in the home
-                # frame (the error relative to the first fix, see _fuse_gps)
-                tau = p.gps_alt_wander_tau_s
-                phi = 1.0 - dt / tau
-                P0[4] = P4[0] = phi * M0[4]
-                P1[4] = P4[1] = phi * M1[4]
-                P2[4] = P4[2] = phi * P2[4]
-                P3[4] = P4[3] = phi * P3[4]
-                s2 = 2.0 * p.gps_alt_wander_m ** 2
-                P4[4] = phi * phi * P4[4] + s2 * (2.0 * dt / tau)
+            p00, p01, p02, p11, p12, p22 = P0[0], P0[1], P0[2], P1[1], P1[2], P2[2]
+            # rows p, v of Φ P
+            m00 = p00 + dt * p01 + c * p02
+            m01 = p01 + dt * p11 + c * p12
+            m02 = p02 + dt * p12 + c * p22
+            m11 = p11 - dt * p12
+            m12 = p12 - dt * p22
+            P0[0] = m00 + dt * m01 + c * m02
+            P0[1] = P1[0] = m01 - dt * m02
+            P0[2] = P2[0] = m02
+            P1[1] = m11 - dt * m12 + qv
+            P1[2] = P2[1] = m12
+            if len(P0) == 3:
+                P2[2] = p22 + qbh * dt
+                continue
+            P2[2] = p22 + qbd * dt
+            P3, P4 = P[3], P[4]
+            p03, p13, p23, p04, p14, p24 = P0[3], P1[3], P2[3], P0[4], P1[4], P2[4]
+            P0[3] = P3[0] = p03 + dt * p13 + c * p23
+            P1[3] = P3[1] = p13 - dt * p23
+            P3[3] += qo * dt
+            phi = 1.0 - dt * itau
+            P0[4] = P4[0] = phi * (p04 + dt * p14 + c * p24)
+            P1[4] = P4[1] = phi * (p14 - dt * p24)
+            P2[4] = P4[2] = phi * p24
+            P3[4] = P4[3] = phi * P3[4]
+            P4[4] = phi * phi * P4[4] + qg * dt
 
     def _apply_nav(self, axis: int, delta: Sequence[float], t_e: float) -> None:
         """Add δx to the delayed state of one axis and Φ(τ) δx to the current state."""

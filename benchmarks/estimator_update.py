@@ -70,15 +70,19 @@ def main() -> None:
     gc.freeze()      # the pre-built frames are scaffolding: keep them out of the GC's sweeps
     est = Estimator()
     clock = time.perf_counter_ns
+    cpu = time.process_time_ns
+    cpu_imu = 0
     t_imu: list[int] = []
     t_gps: list[int] = []
     t_state: list[int] = []
     t_health: list[int] = []
     warm = int(2.0 / DT)                      # skip the alignment and the first fixes
     for k, (t, acc, gyr, mag, baro, gps) in enumerate(data):
+        p0 = cpu()
         c0 = clock()
         est.update_imu(t, acc, gyr, mag_b=mag, baro_alt_m=baro)
         c1 = clock()
+        p1 = cpu()
         if gps is not None:
             est.update_gps(gps[0], gps[1], gps[2], gps[3], gps[4], 3, 10)
         c2 = clock()
@@ -89,6 +93,7 @@ def main() -> None:
         c4 = clock()
         if k >= warm:
             t_imu.append(c1 - c0)
+            cpu_imu += p1 - p0
             if gps is not None:
                 t_gps.append(c2 - c1)
             t_state.append(c3 - c2)
@@ -102,6 +107,9 @@ def main() -> None:
     print(f"update_imu : {statistics.fmean(us):6.1f} us mean, {statistics.median(us):6.1f} median, "
           f"{us_sorted[int(0.99 * len(us))]:6.1f} p99, {us_sorted[-1]:6.1f} max "
           f"({len(us)} frames, GPS/baro/mag fusion included)")
+    # CPU time of this process only: on a busy machine the wall-clock mean and tail
+    # include the time the OS gave to other processes, this does not
+    print(f"update_imu : {cpu_imu / len(us) / 1000.0:6.1f} us CPU-time mean")
     print(f"update_gps : {statistics.fmean(t_gps) / 1000.0:6.1f} us mean (queues the fix)")
     print(f"state()    : {statistics.fmean(t_state) / 1000.0:6.1f} us mean")
     print(f"health()   : {statistics.fmean(t_health) / 1000.0:6.1f} us mean")
