@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import all as mavlink
 
-from gcs_tools.scenarios.paper import _fly_mission, _home, _ned_to_item, _speed_item
-from gcs_tools.scenarios.session import Session
+from gcs_tools.scenarios.paper import _home, _ned_to_item, _speed_item
+from gcs_tools.scenarios.session import ScenarioError, Session
 from sitl.model.frames import dcm_from_quat
 
 
@@ -86,3 +86,160 @@ def test_ekf_hover_holds_the_spot_and_the_voltages_settle(ekf_flight):
     for j in range(1, 5):
         u = hover[f"u{j}_V"]
         assert abs(np.mean(u) - 4.46) < 0.1 and np.std(u) < 0.06
+
+
+# ------------------------------------------------------------------------------------------
+# Height on the EKF (issue 19): two minutes on the ground, then a flight with climbs.
+#
+# The height is the barometer's, referenced to where the vehicle aligned; the GPS altitude
+# only corrects its offset, and slowly, because the receiver's own slow error (1 m,
+# 60 s Gauss-Markov, docs/model.md §9) is larger than the baro's drift (0.1 Pa/√s,
+# 0.0087 m/√s at 488 m).  So the height error is the baro drift since the start plus its
+# white noise (1.5 Pa, 0.13 m, filtered): 1σ ≈ 0.0087·√t, 0.10 m at 2 min and 0.14 m at
+# the end of this 4.5-min run.  The bounds are the issue's goals: 0.5 m max is 3.5σ of the
+# drift at the end, 0.3 m RMS 2σ, 0.2 m on the ground at 2 min 2σ.
+# Wall time: about 270 s of simulated time in lockstep, 4-6 min on a busy 2-core machine.
+
+GROUND_S = 120.0
+HEIGHT_MSGS = ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ALTITUDE", "VFR_HUD",
+               "HOME_POSITION")
+
+
+def _arm_when_ready(s: Session, timeout_s: float = 60.0) -> float:
+    """Arm as soon as the vehicle accepts (retried every 0.2 s); its simulated time."""
+    while True:
+        try:
+            s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            return s.t_s
+        except ScenarioError:
+            if s.t_s > timeout_s:
+                raise
+            s.wait_until(s.t_s + 0.2)
+
+
+def _record(s: Session, until_s: float, out: list, done=None) -> None:
+    while s.t_s < until_s:
+        for m in s.pump(0.05):
+            if m.get_type() in HEIGHT_MSGS and m.get_srcSystem() == s.target.system:
+                out.append((s.t_s, m))
+            if done is not None and done(m):
+                return
+
+
+@pytest.fixture(scope="module")
+def ekf_climbs(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("ekf_climbs")
+    msgs: list = []
+    with Session(run_dir, estimator="ekf", seed=1) as s:
+        s.wait_until(0.5)
+        t_armable = _arm_when_ready(s)
+        s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        _record(s, GROUND_S, msgs)
+        home = _home(s)
+        wp = lambda n, e, up, hold: _ned_to_item(home, n, e, up, p1=hold, p2=0.5)  # noqa: E731
+        items = [_ned_to_item(home, 0.0, 0.0, 5.0, command=mavlink.MAV_CMD_NAV_TAKEOFF),
+                 _speed_item(2.0), wp(0.0, 0.0, 5.0, 10.0), wp(0.0, 0.0, 8.0, 15.0),
+                 wp(15.0, 0.0, 8.0, 5.0), wp(15.0, 0.0, 3.0, 15.0), wp(0.0, 0.0, 5.0, 20.0)]
+        s.upload_mission(items)
+        s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        s.set_mode("mission")
+        t_start = s.t_s
+        _record(s, t_start + 200.0, msgs, done=lambda m: m.get_type() == "MISSION_ITEM_REACHED"
+                and m.seq == len(items) - 1)
+        assert s.t_s < t_start + 200.0, "mission did not finish"
+        t_land = s.t_s
+        s.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+        _record(s, t_land + 30.0, msgs)
+    return dict(truth=s.truth(), ctl=s.control(), msgs=msgs, t_armable=t_armable,
+                t_start=t_start, t_land=t_land)
+
+
+def _height_errors(f):
+    truth, ctl = f["truth"], f["ctl"]
+    t = truth["t_s"]
+    # the estimate's height is from where the vehicle stood at the start, its CoM on the gear
+    h_true = -(truth["p_d_m"] - truth["p_d_m"][0])
+    h_est = -_estimate_at(ctl, t, "p_d_m")
+    return t, h_est - h_true, h_true
+
+
+def test_ekf_height_in_a_climbing_flight(ekf_climbs):
+    t, err, h_true = _height_errors(ekf_climbs)
+    air = (t > ekf_climbs["t_start"]) & (t < ekf_climbs["t_land"]) & (h_true > 0.5)
+    assert air.sum() * 0.02 > 60.0                    # a minute and more in the air
+    assert h_true[air].max() > 7.5 and h_true[air].min() < 3.5      # it did climb and descend
+    truth, ctl = ekf_climbs["truth"], ekf_climbs["ctl"]
+    horiz = np.hypot(truth["p_n_m"] - _estimate_at(ctl, t, "p_n_m"),
+                     truth["p_e_m"] - _estimate_at(ctl, t, "p_e_m"))
+    rms, worst = float(np.sqrt(np.mean(err[air] ** 2))), float(np.max(np.abs(err[air])))
+    figures = (f"height error {rms:.3f} m RMS, {worst:.3f} m max; horizontal "
+               f"{float(np.sqrt(np.mean(horiz[air] ** 2))):.3f} m RMS")
+    assert rms <= 0.3, figures
+    assert worst <= 0.5, figures
+
+
+def test_ekf_height_on_the_ground_after_two_minutes(ekf_climbs):
+    t, err, _ = _height_errors(ekf_climbs)
+    k = np.searchsorted(t, GROUND_S - 0.5)
+    assert abs(err[k]) <= 0.2
+    # and what the vehicle tells a ground station (MAVSDK's relative altitude)
+    rel = [m.relative_alt * 1e-3 for ts, m in ekf_climbs["msgs"]
+           if m.get_type() == "GLOBAL_POSITION_INT" and GROUND_S - 5.0 < ts < GROUND_S]
+    assert rel and max(abs(r) for r in rel) <= 0.2, rel
+
+
+def test_every_reported_altitude_agrees_with_the_estimate(ekf_climbs):
+    """LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD, HOME_POSITION: one height.
+
+    Each message's height above home is compared with the estimate logged at its own
+    time stamp: 0.02 m covers one 4 ms frame at the 2 m/s climb rate (8 mm) and the
+    mm rounding; VFR_HUD has no time stamp, so it is compared only where the estimate
+    moves by less than 0.1 m/s over the 0.25 s between messages (plus the same 0.02 m).
+    """
+    f = ekf_climbs
+    ctl, msgs = f["ctl"], f["msgs"]
+    homes = [m for _, m in msgs if m.get_type() == "HOME_POSITION"]
+    assert homes
+    home_alt = homes[-1].altitude * 1e-3
+    assert all(abs(m.altitude * 1e-3 - home_alt) < 1e-3 for m in homes)
+    assert all(abs(m.z) < 1e-3 for m in homes)          # home is the NED origin
+    seen = set()
+    last_gpi = None
+    checks = []                           # (kind, received at, height above home, its time)
+    vfr = []                              # (received at, VFR_HUD height, GPI's, GPI's time)
+    for ts, m in msgs:
+        kind = m.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            checks.append((kind, ts, -m.z, m.time_boot_ms * 1e-3))
+        elif kind == "GLOBAL_POSITION_INT":
+            h = m.relative_alt * 1e-3
+            assert abs((m.alt * 1e-3 - home_alt) - h) <= 2e-3
+            checks.append((kind, ts, h, m.time_boot_ms * 1e-3))
+            last_gpi = m
+        elif kind == "ALTITUDE":
+            h = m.altitude_relative
+            assert abs(m.altitude_local - h) < 1e-3
+            assert abs((m.altitude_amsl - home_alt) - h) < 2e-3
+            checks.append((kind, ts, h, m.time_usec * 1e-6))
+        elif kind == "VFR_HUD" and last_gpi is not None:
+            vfr.append((ts, m.alt - home_alt, last_gpi.relative_alt * 1e-3,
+                        last_gpi.time_boot_ms * 1e-3))
+    v_d = _estimate_at(ctl, np.array([c[3] for c in vfr]), "v_d_m_s")
+    for (ts, h, h_gpi, _), vd in zip(vfr, v_d):
+        if abs(vd) <= 0.1:
+            assert abs(h - h_gpi) <= 0.1 * 0.25 + 0.02, (ts, h, h_gpi)
+            seen.add("VFR_HUD")
+    tm = np.array([c[3] for c in checks])
+    h_est = -_estimate_at(ctl, tm, "p_d_m")
+    for (kind, ts, h, _), he in zip(checks, h_est):
+        assert abs(h - he) <= 0.02, (kind, ts, h, he)
+        seen.add(kind)
+    assert seen == {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ALTITUDE", "VFR_HUD"}
+
+
+def test_ekf_armable_soon_after_start(ekf_climbs):
+    # the estimator's own need at rest: the 0.2 s alignment, 1 s of innovations for every
+    # checked measurement (converged_min_history_s), the 0.1 s GPS delay; then one 0.2 s
+    # retry.  It was 8.6 s when the gyro bias covariance and the test ratios were waited
+    # for.  3 s leaves room for the first GPS fix's schedule and the link's start.
+    assert ekf_climbs["t_armable"] < 3.0, ekf_climbs["t_armable"]

@@ -29,6 +29,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from autopilot.estimator import EARTH_RADIUS_M, Estimator, EstimatorParams
+from ekf_replay import airborne, replay
 
 G = 9.81
 DT = 0.004                 # IMU period, s
@@ -668,3 +669,107 @@ def test_params_validated():
     with pytest.raises(ValueError, match="gps_dealy_s"):
         EstimatorParams.from_mapping({"gps_dealy_s": 0.1})
     assert EstimatorParams.from_mapping({"gps_delay_s": 0.05}).gps_delay_s == 0.05
+
+
+# ---------------------------------------------------------------------------- height
+# The estimator fed by the plant's own sensor models (sitl.sensors, the vehicle file's
+# figures, GPS wander and baro drift included) along a scripted 6-min flight: 1 min on
+# the ground, takeoff to 5 m, 8 m, a box, 3 m, 5 m for 2 min, landing (ekf_replay.py).
+#
+# Bounds: the height is the barometer's, referenced to where the vehicle aligned; the
+# GPS altitude only corrects its offset slowly, because the receiver's slow error (1 m,
+# 60 s) exceeds the baro drift (0.1 Pa/√s = 0.0087 m/√s at 488 m; white 1.5 Pa =
+# 0.13 m, filtered).  1σ of the drift: 0.0087·√t = 0.10 m at 2 min, 0.16 m at 6 min.
+# The issue's goals, 0.3 m RMS and 0.5 m max in the air, are 2σ and 3σ of the drift at
+# the end; 0.2 m on the ground at 2 min is 2σ.  The old filter (GPS altitude as white
+# noise) gave 0.52-1.23 m RMS and 1.3-2.0 m max on these seeds.
+HEIGHT_SEEDS = (0, 1, 2)
+
+
+@pytest.fixture(scope="module")
+def climb_replays():
+    return {seed: replay(seed) for seed in HEIGHT_SEEDS}
+
+
+@pytest.mark.parametrize("seed", HEIGHT_SEEDS)
+def test_height_in_a_flight_with_climbs(climb_replays, seed):
+    r = climb_replays[seed]
+    air = airborne(r)
+    err = r.p_est[air, 2] - r.p_true[air, 2]
+    rms, worst = float(np.sqrt(np.mean(err ** 2))), float(np.max(np.abs(err)))
+    assert rms <= 0.3 and worst <= 0.5, (rms, worst)
+    # the vertical velocity is GPS-observed and white: 0.05 m/s per fix; 0.15 m/s is 3σ
+    assert np.max(np.abs(r.v_est[air, 2] - r.v_true[air, 2])) < 0.15
+
+
+@pytest.mark.parametrize("seed", HEIGHT_SEEDS)
+def test_height_on_the_ground(climb_replays, seed):
+    r = climb_replays[seed]
+    k = np.searchsorted(r.t, 59.9)           # before the takeoff at 60 s
+    assert np.max(np.abs(r.p_est[:k, 2][r.t[:k] > 2.0])) <= 0.2
+
+
+@pytest.mark.parametrize("seed", HEIGHT_SEEDS)
+def test_height_on_the_ground_after_two_minutes(seed):
+    r = replay(seed, segments=((125.0, (0.0, 0.0, 0.0)),))
+    k = np.searchsorted(r.t, 120.0)
+    assert abs(r.p_est[k, 2]) <= 0.2
+    assert np.max(np.abs(r.p_est[k:, 2])) <= 0.2
+
+
+def test_height_needs_the_gps_altitude_error_state():
+    """With the slow GPS error modelled as white (g pinned at 0), the height follows it."""
+    # gps_alt_wander_m = 0: g has no variance, the GPS altitude is white 0.5 m as before
+    # (1.1 m: the receiver's epv, white and wander together, as the old filter took it)
+    r = replay(2, params=EstimatorParams(gps_alt_wander_m=0.0, gps_pos_noise_d_m=1.1))
+    air = airborne(r)
+    worst = float(np.max(np.abs(r.p_est[air, 2] - r.p_true[air, 2])))
+    assert worst > 0.5, worst                # 1.7 m on this seed
+
+
+# ---------------------------------------------------------------------------- at rest
+LOSS_FLIGHT = ((20.0, (0.0, 0.0, 0.0)), (6.0, (0.0, 0.0, -5.0)), (20.0, (0.0, 0.0, -5.0)),
+               (6.0, (0.0, 0.0, 0.0)), (60.0, (0.0, 0.0, 0.0)))   # GPS lost at 40 s
+
+
+def _ground_drift(params: EstimatorParams, seed: int):
+    r = replay(seed, segments=LOSS_FLIGHT, params=params, gps_off_after_s=40.0)
+    k0 = np.searchsorted(r.t, 53.0)          # a second after touchdown
+    return np.linalg.norm(r.p_est[-1, :2] - r.p_est[k0, :2]), r
+
+
+@pytest.mark.parametrize("seed", (0, 1))
+def test_gps_lost_standing_still_does_not_drift(seed):
+    drift, r = _ground_drift(EstimatorParams(), seed)
+    h = r.est.health()
+    assert h.at_rest and h.zero_velocity_fusions > 500      # ~10 Hz for a minute
+    # zero velocity at 10 Hz with 0.05 m/s 1σ leaves a few mm/s; 0.1 m over the minute
+    assert drift < 0.1, drift
+    assert np.linalg.norm(r.v_est[-1]) < 0.05
+    assert not h.position_ok and not h.gps_ok             # still honest: no GPS
+
+
+def test_gps_lost_standing_still_drifts_without_zero_velocity():
+    # the gyro threshold at its minimum: never at rest (the IMU's own noise exceeds it)
+    drift, r = _ground_drift(EstimatorParams(at_rest_gyro_max_rad_s=1e-4), 1)
+    assert r.est.health().zero_velocity_fusions == 0
+    assert drift > 1.0, drift                              # it drifted 9 m on this seed
+
+
+def test_no_zero_velocity_in_a_smooth_cruise_without_gps():
+    """A constant-velocity leg is IMU-still; without the land detector's word the speed
+    gate keeps zero velocity out (straight: 2 m/s, GPS off 25-32 s)."""
+    tr, se = scenario("straight", 34.0, seed=5)
+    r = run(tr, se, gps_off=(25.0, 32.0))
+    assert r.est.health().zero_velocity_fusions == 0
+
+
+def test_zero_velocity_when_told_landed():
+    tr, se = scenario("static", 20.0, seed=6)
+    est = Estimator()
+    est.set_landed(True)
+    r = run(tr, se, gps_off=(8.0, 21.0), est=est)
+    h = r.est.health()
+    assert h.at_rest and h.zero_velocity_fusions > 50
+    k = np.searchsorted(tr.t, 9.0)
+    assert np.linalg.norm(r.p[-1, :2] - r.p[k, :2]) < 0.05
