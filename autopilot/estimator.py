@@ -54,8 +54,8 @@ Wiring
      │ linear KF per axis [p, v, b]  │                 │ p, v at t     │
      │ (+ baro offset on the D axis) │                 └───────────────┘
      └───────────────────────────────┘
-        ▲ GPS p, v, fused at their measurement time t_s − L
-        ▲ baro altitude, buffered with its IMU frame
+        ▲ GPS p, v, fused at their measurement time t_s − L (+ GPS altitude error g on D)
+        ▲ baro altitude, buffered with its IMU frame; v = 0 at rest without GPS
 
 Attitude: multiplicative EKF
 ----------------------------
@@ -109,9 +109,31 @@ The accelerometer rotated to NED plus gravity, ``a_rot_ned``, drives
 p' = v, v' = a_rot − b, where b is a slowly wandering acceleration error (on N
 and E it absorbs the tilt error × g and the accelerometer bias, on D the
 accelerometer z bias).  The three axes are independent linear filters; N and E
-see identical measurements and noise, so they share one 3×3 covariance.  The D
-axis has a fourth state, the barometer offset ``o`` (baro_alt = −p_d + o), a
-random walk against GPS altitude.
+see identical measurements and noise, so they share one 3×3 covariance.
+
+Height.  The D axis has two more states: the barometer offset ``o``
+(baro_alt = −p_d + o), a random walk at the baro's drift rate, and the GPS
+altitude's slow error ``g`` (gps_d = p_d + g + white noise), a first-order
+Gauss–Markov process (``gps_alt_wander_m``, ``gps_alt_wander_tau_s``).  A
+receiver's altitude error is mostly that slow wander (docs/model.md §9: 1 m over
+60 s, beside 0.5 m white); fused as white noise it moved the height by the
+wander itself (0.5–2.6 m RMS over a 6-min replay, −2.3 m to +1.8 m after landing).
+With ``g`` the GPS altitude only corrects the baro offset over times longer than
+its correlation time, so the height is the barometer's: its error is the baro
+drift since the start (0.0087 m/√s), ≈ 0.1–0.2 m over minutes.  The height is
+referenced to where the vehicle aligned (p_d = 0 there, held by the baro); the
+first GPS fix only names that point's altitude (home), so the reported height
+above home reads 0 on the ground whatever the fix's error.  In that frame g is
+the error relative to the home fix, w(t) − w(t₀) − n₀: it starts at the white
+variance and its stationary variance is 2σ².  The GPS vertical velocity is
+white and is fused as is; it observes the accelerometer z bias.
+
+At rest without aiding (no GPS velocity fused for ``gps_timeout_s``), the
+filter fuses v_ned = 0 at 10 Hz, as EKF2's zero-velocity update: the IMU is
+still on every frame for ``at_rest_min_s`` (‖gyro − bias‖ and |‖f‖ − g| below
+thresholds set by the sensor noise) and either the land detector says landed
+(:meth:`Estimator.set_landed`) or the estimated speed is below
+``at_rest_speed_max_m_s`` (a constant-velocity cruise is IMU-still too).
 
 Latency (delayed-state approach, as PX4's EKF2 fusion horizon): every IMU frame
 is pushed into a ring buffer ``gps_delay_s`` deep; the filter runs at the
@@ -126,8 +148,8 @@ delayed state, at O(1) cost.
 
 Home is set at the first good GPS fix (fix_type ≥ ``gps_min_fix_type``,
 satellites ≥ ``gps_min_satellites``) or by :meth:`Estimator.set_home`; positions
-are NED relative to home, dN = Δlat·π/180·R, dE = Δlon·π/180·R·cos(lat0), R = 6371 km (as the plant)
-·cos(lat_home), dD = −(alt − alt_home).
+are NED relative to home, dN = Δlat·π/180·R, dE = Δlon·π/180·R·cos(lat_home),
+R = 6371 km (as the plant); vertically the GPS reads dD = −(alt − alt_home) + g.
 
 Health
 ------
