@@ -718,9 +718,10 @@ def test_height_on_the_ground_after_two_minutes(seed):
 
 
 def test_height_needs_the_gps_altitude_error_state():
-    """With the slow GPS error modelled as white (g pinned at 0), the height follows it."""
-    # gps_alt_wander_m = 0: g has no variance, the GPS altitude is white 0.5 m as before
-    # (1.1 m: the receiver's epv, white and wander together, as the old filter took it)
+    """With the slow GPS error modelled as white, the height follows it."""
+    # gps_alt_wander_m = 0: g does not wander (a constant offset once the first fix is
+    # in), and the GPS altitude is white with the receiver's epv, 1.1 m (white and
+    # wander together), as the old filter took it
     r = replay(2, params=EstimatorParams(gps_alt_wander_m=0.0, gps_pos_noise_d_m=1.1))
     air = airborne(r)
     worst = float(np.max(np.abs(r.p_est[air, 2] - r.p_true[air, 2])))
