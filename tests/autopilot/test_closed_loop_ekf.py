@@ -105,16 +105,26 @@ HEIGHT_MSGS = ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ALTITUDE", "VFR_HUD
                "HOME_POSITION")
 
 
-def _arm_when_ready(s: Session, timeout_s: float = 60.0) -> float:
-    """Arm as soon as the vehicle accepts (retried every 0.2 s); its simulated time."""
+def _time_to_ready(s: Session, timeout_s: float = 60.0) -> float:
+    """Simulated time of the first SYS_STATUS whose pre-arm health bit is set.
+
+    Each message is timed by the latest time stamp received before it (messages arrive
+    in the order they were sent), so the figure does not depend on how fast lockstep
+    runs against this script.  SYS_STATUS comes at 1 Hz: the figure is late by up to 1 s.
+    """
+    t_run = 0.0
     while True:
-        try:
-            s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-            return s.t_s
-        except ScenarioError:
-            if s.t_s > timeout_s:
-                raise
-            s.wait_until(s.t_s + 0.2)
+        for m in s.pump(0.05):
+            if m.get_srcSystem() != s.target.system or m.get_srcComponent() != s.target.component:
+                continue
+            tb = getattr(m, "time_boot_ms", None)
+            if tb is not None:
+                t_run = max(t_run, tb * 1e-3)
+            if m.get_type() == "SYS_STATUS" and \
+                    m.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK:
+                return t_run
+        if s.t_s > timeout_s:
+            raise ScenarioError("the pre-arm checks never passed")
 
 
 def _record(s: Session, until_s: float, out: list, done=None) -> None:
@@ -131,8 +141,8 @@ def ekf_climbs(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("ekf_climbs")
     msgs: list = []
     with Session(run_dir, estimator="ekf", seed=1) as s:
-        s.wait_until(0.5)
-        t_armable = _arm_when_ready(s)
+        t_armable = _time_to_ready(s)
+        s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)       # and arming does pass
         s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
         _record(s, GROUND_S, msgs)
         home = _home(s)
@@ -204,9 +214,8 @@ def test_every_reported_altitude_agrees_with_the_estimate(ekf_climbs):
     assert all(abs(m.altitude * 1e-3 - home_alt) < 1e-3 for m in homes)
     assert all(abs(m.z) < 1e-3 for m in homes)          # home is the NED origin
     seen = set()
-    last_gpi = None
     checks = []                           # (kind, received at, height above home, its time)
-    vfr = []                              # (received at, VFR_HUD height, GPI's, GPI's time)
+    vfr = []                              # (index of the next stamped message, height)
     for ts, m in msgs:
         kind = m.get_type()
         if kind == "LOCAL_POSITION_NED":
@@ -215,21 +224,25 @@ def test_every_reported_altitude_agrees_with_the_estimate(ekf_climbs):
             h = m.relative_alt * 1e-3
             assert abs((m.alt * 1e-3 - home_alt) - h) <= 2e-3
             checks.append((kind, ts, h, m.time_boot_ms * 1e-3))
-            last_gpi = m
         elif kind == "ALTITUDE":
             h = m.altitude_relative
             assert abs(m.altitude_local - h) < 1e-3
             assert abs((m.altitude_amsl - home_alt) - h) < 2e-3
             checks.append((kind, ts, h, m.time_usec * 1e-6))
-        elif kind == "VFR_HUD" and last_gpi is not None:
-            vfr.append((ts, m.alt - home_alt, last_gpi.relative_alt * 1e-3,
-                        last_gpi.time_boot_ms * 1e-3))
-    v_d = _estimate_at(ctl, np.array([c[3] for c in vfr]), "v_d_m_s")
-    for (ts, h, h_gpi, _), vd in zip(vfr, v_d):
-        if abs(vd) <= 0.1:
-            assert abs(h - h_gpi) <= 0.1 * 0.25 + 0.02, (ts, h, h_gpi)
-            seen.add("VFR_HUD")
+        elif kind == "VFR_HUD":
+            vfr.append((len(checks), m.alt - home_alt))
     tm = np.array([c[3] for c in checks])
+    # VFR_HUD has no time stamp: it was sent between the stamped messages received just
+    # before and just after it, so its height must lie within what the estimate read
+    # over that interval (± 0.02 m as above)
+    t_log = ctl["t_s"]
+    h_log = -np.asarray(ctl["p_d_m"])
+    for i, h in vfr:
+        if i == 0 or i >= len(checks) or tm[i] - tm[i - 1] > 1.0:
+            continue
+        w = (t_log >= tm[i - 1] - 0.004) & (t_log <= tm[i] + 0.004)
+        assert h_log[w].min() - 0.02 <= h <= h_log[w].max() + 0.02, (tm[i - 1], tm[i], h)
+        seen.add("VFR_HUD")
     h_est = -_estimate_at(ctl, tm, "p_d_m")
     for (kind, ts, h, _), he in zip(checks, h_est):
         assert abs(h - he) <= 0.02, (kind, ts, h, he)
@@ -239,7 +252,7 @@ def test_every_reported_altitude_agrees_with_the_estimate(ekf_climbs):
 
 def test_ekf_armable_soon_after_start(ekf_climbs):
     # the estimator's own need at rest: the 0.2 s alignment, 1 s of innovations for every
-    # checked measurement (converged_min_history_s), the 0.1 s GPS delay; then one 0.2 s
-    # retry.  It was 8.6 s when the gyro bias covariance and the test ratios were waited
-    # for.  3 s leaves room for the first GPS fix's schedule and the link's start.
+    # checked measurement (converged_min_history_s), the 0.1 s GPS delay: 1.3 s; the
+    # 1 Hz SYS_STATUS adds up to 1 s.  It was 8.9 s when the gyro bias covariance and the
+    # test ratios were waited for.  3 s leaves 0.7 s for the first GPS fix's schedule.
     assert ekf_climbs["t_armable"] < 3.0, ekf_climbs["t_armable"]
