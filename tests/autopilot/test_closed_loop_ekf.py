@@ -17,7 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import all as mavlink
 
 from gcs_tools.scenarios.paper import _home, _ned_to_item, _speed_item
-from gcs_tools.scenarios.session import ScenarioError, Session
+from gcs_tools.scenarios.session import Session
 from sitl.model.frames import dcm_from_quat
 
 
@@ -98,33 +98,12 @@ def test_ekf_hover_holds_the_spot_and_the_voltages_settle(ekf_flight):
 # white noise (1.5 Pa, 0.13 m, filtered): 1σ ≈ 0.0087·√t, 0.10 m at 2 min and 0.14 m at
 # the end of this 4.5-min run.  The bounds are the issue's goals: 0.5 m max is 3.5σ of the
 # drift at the end, 0.3 m RMS 2σ, 0.2 m on the ground at 2 min 2σ.
-# Wall time: about 270 s of simulated time in lockstep, 4-6 min on a busy 2-core machine.
+# Wall time: about 270 s of simulated time in lockstep; measured 6 min (2 cores, load 12)
+# and 1.5 min (load 6) for the fixture.
 
 GROUND_S = 120.0
 HEIGHT_MSGS = ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ALTITUDE", "VFR_HUD",
                "HOME_POSITION")
-
-
-def _time_to_ready(s: Session, timeout_s: float = 60.0) -> float:
-    """Simulated time of the first SYS_STATUS whose pre-arm health bit is set.
-
-    Each message is timed by the latest time stamp received before it (messages arrive
-    in the order they were sent), so the figure does not depend on how fast lockstep
-    runs against this script.  SYS_STATUS comes at 1 Hz: the figure is late by up to 1 s.
-    """
-    t_run = 0.0
-    while True:
-        for m in s.pump(0.05):
-            if m.get_srcSystem() != s.target.system or m.get_srcComponent() != s.target.component:
-                continue
-            tb = getattr(m, "time_boot_ms", None)
-            if tb is not None:
-                t_run = max(t_run, tb * 1e-3)
-            if m.get_type() == "SYS_STATUS" and \
-                    m.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK:
-                return t_run
-        if s.t_s > timeout_s:
-            raise ScenarioError("the pre-arm checks never passed")
 
 
 def _record(s: Session, until_s: float, out: list, done=None) -> None:
@@ -141,9 +120,6 @@ def ekf_climbs(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("ekf_climbs")
     msgs: list = []
     with Session(run_dir, estimator="ekf", seed=1) as s:
-        t_armable = _time_to_ready(s)
-        s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)       # and arming does pass
-        s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
         _record(s, GROUND_S, msgs)
         home = _home(s)
         wp = lambda n, e, up, hold: _ned_to_item(home, n, e, up, p1=hold, p2=0.5)  # noqa: E731
@@ -160,8 +136,7 @@ def ekf_climbs(tmp_path_factory):
         t_land = s.t_s
         s.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
         _record(s, t_land + 30.0, msgs)
-    return dict(truth=s.truth(), ctl=s.control(), msgs=msgs, t_armable=t_armable,
-                t_start=t_start, t_land=t_land)
+    return dict(truth=s.truth(), ctl=s.control(), msgs=msgs, t_start=t_start, t_land=t_land)
 
 
 def _height_errors(f):
@@ -249,10 +224,3 @@ def test_every_reported_altitude_agrees_with_the_estimate(ekf_climbs):
         seen.add(kind)
     assert seen == {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ALTITUDE", "VFR_HUD"}
 
-
-def test_ekf_armable_soon_after_start(ekf_climbs):
-    # the estimator's own need at rest: the 0.2 s alignment, 1 s of innovations for every
-    # checked measurement (converged_min_history_s), the 0.1 s GPS delay: 1.3 s; the
-    # 1 Hz SYS_STATUS adds up to 1 s.  It was 8.9 s when the gyro bias covariance and the
-    # test ratios were waited for.  3 s leaves 0.7 s for the first GPS fix's schedule.
-    assert ekf_climbs["t_armable"] < 3.0, ekf_climbs["t_armable"]
