@@ -36,7 +36,7 @@ import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
 from .attitude import dcm_from_quat
-from .commander import EARTH_RADIUS_M, SEV_WARNING, Commander
+from .commander import EARTH_RADIUS_M, LANDED_ON_GROUND, SEV_WARNING, Commander
 from .control import LqrController
 from .control_log import ControlLog
 from .rotor_filter import RotorSpeedFilter
@@ -272,6 +272,8 @@ class Autopilot:
             self._on_gap(t_us, step_us)
         self.frames += 1
         if isinstance(self.source, EkfSource):
+            # the land detector's word, for the EKF's zero-velocity update at rest
+            self.source.est.set_landed(self.commander.landed_state == LANDED_ON_GROUND)
             self.source.on_sensor(m)
         # the accelerometer's specific force (body FRD, m/s²) for the land detector
         self.flight.specific_force_b = ((m.xacc, m.yacc, m.zacc) if m.fields_updated & 0x7

@@ -32,7 +32,9 @@ API
 * ``health(t_s=None)`` → :class:`EstimatorHealth` (aligned, attitude_ok,
   velocity_ok, position_ok, gps_ok, home_set, converged, test ratios, sigmas,
   counters, reasons);
-* ``set_home(lat_deg, lon_deg, alt_m)``, ``reset(keep_home=False)``.
+* ``set_home(lat_deg, lon_deg, alt_m)``, ``reset(keep_home=False)``;
+* ``set_landed(landed)``: the land detector's word, for the zero-velocity update
+  at rest without GPS (see ``_zero_velocity``).
 
 Wiring
 ------
@@ -52,8 +54,8 @@ Wiring
      │ linear KF per axis [p, v, b]  │                 │ p, v at t     │
      │ (+ baro offset on the D axis) │                 └───────────────┘
      └───────────────────────────────┘
-        ▲ GPS p, v, fused at their measurement time t_s − L
-        ▲ baro altitude, buffered with its IMU frame
+        ▲ GPS p, v, fused at their measurement time t_s − L (+ GPS altitude error g on D)
+        ▲ baro altitude, buffered with its IMU frame; v = 0 at rest without GPS
 
 Attitude: multiplicative EKF
 ----------------------------
@@ -107,9 +109,31 @@ The accelerometer rotated to NED plus gravity, ``a_rot_ned``, drives
 p' = v, v' = a_rot − b, where b is a slowly wandering acceleration error (on N
 and E it absorbs the tilt error × g and the accelerometer bias, on D the
 accelerometer z bias).  The three axes are independent linear filters; N and E
-see identical measurements and noise, so they share one 3×3 covariance.  The D
-axis has a fourth state, the barometer offset ``o`` (baro_alt = −p_d + o), a
-random walk against GPS altitude.
+see identical measurements and noise, so they share one 3×3 covariance.
+
+Height.  The D axis has two more states: the barometer offset ``o``
+(baro_alt = −p_d + o), a random walk at the baro's drift rate, and the GPS
+altitude's slow error ``g`` (gps_d = p_d + g + white noise), a first-order
+Gauss–Markov process (``gps_alt_wander_m``, ``gps_alt_wander_tau_s``).  A
+receiver's altitude error is mostly that slow wander (docs/model.md §9: 1 m over
+60 s, beside 0.5 m white); fused as white noise it moved the height by the
+wander itself (0.5–2.6 m RMS over a 6-min replay, −2.3 m to +1.8 m after landing).
+With ``g`` the GPS altitude only corrects the baro offset over times longer than
+its correlation time, so the height is the barometer's: its error is the baro
+drift since the start (0.0087 m/√s), ≈ 0.1–0.2 m over minutes.  The height is
+referenced to where the vehicle aligned (p_d = 0 there, held by the baro); the
+first GPS fix only names that point's altitude (home), so the reported height
+above home reads 0 on the ground whatever the fix's error.  In that frame g is
+the error relative to the home fix, w(t) − w(t₀) − n₀: it starts at the white
+variance and its stationary variance is 2σ².  The GPS vertical velocity is
+white and is fused as is; it observes the accelerometer z bias.
+
+At rest without aiding (no GPS velocity fused for ``gps_timeout_s``), the
+filter fuses v_ned = 0 at 10 Hz, as EKF2's zero-velocity update: the IMU is
+still on every frame for ``at_rest_min_s`` (‖gyro − bias‖ and |‖f‖ − g| below
+thresholds set by the sensor noise) and either the land detector says landed
+(:meth:`Estimator.set_landed`) or the estimated speed is below
+``at_rest_speed_max_m_s`` (a constant-velocity cruise is IMU-still too).
 
 Latency (delayed-state approach, as PX4's EKF2 fusion horizon): every IMU frame
 is pushed into a ring buffer ``gps_delay_s`` deep; the filter runs at the
@@ -124,8 +148,8 @@ delayed state, at O(1) cost.
 
 Home is set at the first good GPS fix (fix_type ≥ ``gps_min_fix_type``,
 satellites ≥ ``gps_min_satellites``) or by :meth:`Estimator.set_home`; positions
-are NED relative to home, dN = Δlat·π/180·R, dE = Δlon·π/180·R·cos(lat0), R = 6371 km (as the plant)
-·cos(lat_home), dD = −(alt − alt_home).
+are NED relative to home, dN = Δlat·π/180·R, dE = Δlon·π/180·R·cos(lat_home),
+R = 6371 km (as the plant); vertically the GPS reads dD = −(alt − alt_home) + g.
 
 Health
 ------
@@ -133,8 +157,11 @@ Health
 alignment and small tilt and heading covariances; ``position_ok`` needs a home,
 a GPS fix fused within ``gps_timeout_s`` and a small position covariance;
 ``converged`` additionally needs the gyro-bias covariance down and every
-innovation test ratio (low-passed over ``test_ratio_filter_tau_s``, starting at
-1) below ``converged_test_ratio``, so it is False for the first seconds.
+innovation test ratio, seen for at least ``converged_min_history_s`` and averaged
+(a running mean, then low-passed over ``test_ratio_filter_tau_s``), below
+``converged_test_ratio``.  The gyro bias starts from the mean gyro of the static
+alignment window when that window was still (1σ = noise density / √T), so the
+bias covariance is down at once on a vehicle at rest; it is not waited for.
 ``reasons`` lists, in words short enough for a STATUSTEXT, every check that
 fails.  A non-finite or out-of-range input is dropped and counted in
 ``rejected_inputs``; it never reaches the state.
@@ -193,9 +220,14 @@ class EstimatorParams:
         0.2, "rad/s", 0.001, 5.0, "‖gyro‖ above which a frame is not static (window restarts)")
     align_mag_timeout_s: float = _param(
         2.0, "s", 0.0, 60.0, "align without heading if no magnetometer sample by then")
+    align_gyro_still_factor: float = _param(
+        2.0, "-", 1.0, 100.0,
+        "the window's gyro mean is the initial bias only if each axis spreads less than this "
+        "× the gyro noise per sample (gyro_noise_rad_s_rthz, itself ×2 the sensor's)")
     init_tilt_sigma_rad: float = _param(0.03, "rad", 1e-4, 1.0, "1σ tilt after alignment")
     init_heading_sigma_rad: float = _param(0.1, "rad", 1e-4, 4.0, "1σ heading after alignment")
-    init_gyro_bias_sigma_rad_s: float = _param(0.005, "rad/s", 1e-5, 0.5, "1σ initial gyro bias")
+    init_gyro_bias_sigma_rad_s: float = _param(
+        0.005, "rad/s", 1e-5, 0.5, "1σ gyro bias prior (when the alignment window was not still)")
     init_accel_bias_sigma_m_s2: float = _param(
         0.05, "m/s^2", 1e-5, 5.0, "1σ initial accelerometer bias, body x and y (MODEL §9: ±0.05)")
 
@@ -262,7 +294,13 @@ class EstimatorParams:
         0.1, "s", 0.0, 0.5, "age of a GPS fix at its t_s (latency); also the fusion horizon")
     gps_pos_noise_ne_m: float = _param(0.5, "m", 0.01, 100.0,
                                        "1σ horizontal position (MODEL §9: 0.3 white + wander)")
-    gps_pos_noise_d_m: float = _param(0.8, "m", 0.01, 100.0, "1σ vertical position")
+    gps_pos_noise_d_m: float = _param(
+        0.5, "m", 0.01, 100.0, "1σ vertical position, white part (docs/model.md §9: 0.5)")
+    gps_alt_wander_m: float = _param(
+        1.0, "m", 0.0, 100.0,
+        "1σ of the slow GPS altitude error, Gauss-Markov (docs/model.md §9: 1.0), a state")
+    gps_alt_wander_tau_s: float = _param(
+        60.0, "s", 1.0, 1e5, "correlation time of that error (docs/model.md §9: 60)")
     gps_vel_noise_ne_m_s: float = _param(0.1, "m/s", 0.001, 10.0, "1σ horizontal velocity")
     gps_vel_noise_d_m_s: float = _param(0.15, "m/s", 0.001, 10.0, "1σ vertical velocity")
     gps_min_fix_type: int = _param(3, "-", 2, 6, "lowest fix_type used (3 = 3D)")
@@ -274,6 +312,24 @@ class EstimatorParams:
         5.0, "s", 0.5, 600.0, "reset position/velocity to GPS after rejections this long")
     gate_gps_pos_sigma: float = _param(5.0, "σ", 1.0, 100.0, "innovation gate, GPS position")
     gate_gps_vel_sigma: float = _param(5.0, "σ", 1.0, 100.0, "innovation gate, GPS velocity")
+
+    # --- at rest without aiding: zero-velocity fusion ----------------------------------------
+    at_rest_gyro_max_rad_s: float = _param(
+        0.0125, "rad/s", 1e-4, 1.0,
+        "at rest: ‖gyro − bias‖ below this on every frame (4 × the filter's per-frame gyro "
+        "noise; a hover shows ~0.02 rad/s per axis)")
+    at_rest_accel_max_m_s2: float = _param(
+        0.2, "m/s^2", 1e-3, 5.0, "at rest: |‖f‖ − g| below this on every frame (6σ of the "
+                                  "accel noise per frame)")
+    at_rest_min_s: float = _param(1.0, "s", 0.0, 60.0, "at rest after this long still")
+    at_rest_speed_max_m_s: float = _param(
+        1.0, "m/s", 0.0, 100.0,
+        "unless told landed (set_landed), zero velocity only below this estimated speed: a "
+        "cruise at constant velocity is IMU-still too")
+    zero_velocity_noise_m_s: float = _param(
+        0.05, "m/s", 1e-3, 10.0, "1σ of the zero-velocity measurement at rest (no GPS)")
+    zero_velocity_interval_s: float = _param(
+        0.1, "s", 0.004, 10.0, "zero velocity is fused this often while at rest without GPS")
 
     # --- barometer --------------------------------------------------------------------------
     baro_noise_m: float = _param(0.2, "m", 0.001, 100.0, "1σ pressure altitude (MODEL §9: 0.12)")
@@ -300,8 +356,12 @@ class EstimatorParams:
     converged_vel_sigma_m_s: float = _param(0.2, "m/s", 0.001, 10.0, "converged: 1σ velocity below")
     converged_test_ratio: float = _param(
         0.3, "-", 0.01, 1.0, "converged: every low-passed innovation test ratio below")
-    test_ratio_filter_tau_s: float = _param(2.0, "s", 0.01, 600.0,
-                                            "time constant of the low-passed test ratios")
+    test_ratio_filter_tau_s: float = _param(
+        2.0, "s", 0.01, 600.0,
+        "time constant of the low-passed test ratios (a running mean over a shorter history)")
+    converged_min_history_s: float = _param(
+        1.0, "s", 0.0, 600.0,
+        "converged: each checked measurement has test ratios over at least this long")
 
     # --- input sanity (checked at the wire) ----------------------------------------------
     imu_dt_max_s: float = _param(0.05, "s", 1e-3, 1.0, "longer IMU gaps propagate at most this")
@@ -361,7 +421,7 @@ class EstimatorHealth:
 
     Test ratios are innovation² / (gate² · innovation variance): above 1 the
     measurement was rejected.  ``test_ratios`` holds the latest value per
-    measurement, ``test_ratios_filtered`` the low-passed one (starting at 1).
+    measurement, ``test_ratios_filtered`` the averaged one (1 before any).
     Sigmas are 1σ from the covariances.  ``reasons`` names each failing check.
     """
 
@@ -384,6 +444,8 @@ class EstimatorHealth:
     rejected_inputs: dict[str, int]
     innovation_rejections: dict[str, int]
     reasons: list[str]
+    at_rest: bool = False               # the IMU has been still for at_rest_min_s
+    zero_velocity_fusions: int = 0      # zero-velocity updates made (at rest, no GPS)
 
 
 _RATIO_KEYS = ("accel", "mag", "gps_tilt", "gps_pos_ne", "gps_pos_d", "gps_vel_ne", "gps_vel_d",
@@ -437,6 +499,13 @@ class Estimator:
         if not isinstance(params, EstimatorParams):
             raise TypeError(f"params must be EstimatorParams, not {type(params).__name__}")
         self._prm = params
+        self._rest_w2 = params.at_rest_gyro_max_rad_s ** 2
+        # process noise densities of the navigation filter (per second), and 1/τ of g
+        self._nav_q = (params.nav_accel_noise_m_s2_rthz ** 2,
+                       params.nav_accel_bias_walk_ne_m_s3_rthz ** 2,
+                       params.nav_accel_bias_walk_d_m_s3_rthz ** 2, params.baro_drift_m_rts ** 2,
+                       2.0 * params.gps_alt_wander_m ** 2 * 2.0 / params.gps_alt_wander_tau_s,
+                       1.0 / params.gps_alt_wander_tau_s)
         self._home: tuple[float, float, float, float] | None = None
         self.reset()
 
@@ -447,7 +516,8 @@ class Estimator:
             self._home = None
         self._t_imu: float | None = None
         self._aligned = False
-        self._al = [0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, None]   # n_f, Σf, n_m, Σm, t0
+        # alignment sums: n_f, Σf (3), n_m, Σm (3), t0, Σw (3), Σw² (3)
+        self._al = [0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, None, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         self._heading_known = False
         # attitude: nominal state, error covariance [δθ_ned, δb_g, δb_a(x, y)]
         self._q = [1.0, 0.0, 0.0, 0.0]
@@ -458,10 +528,10 @@ class Estimator:
         self._corr = [0.0, 0.0, 0.0]      # Σ attitude corrections injected (NED rotation vector)
         self._a_rot = (0.0, 0.0, 0.0)     # R f + g e3 of the latest frame
         # navigation: delayed (horizon) and now states per axis [p, v, b]; D axis adds o
-        self._xd = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
-        self._xn = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
+        self._xd = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
+        self._xn = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
         self._Ph = [[0.0] * 3 for _ in range(3)]     # shared by N and E
-        self._Pv = [[0.0] * 4 for _ in range(4)]
+        self._Pv = [[0.0] * 5 for _ in range(5)]     # D axis: p, v, b, o (baro), g (GPS alt)
         self._h_init = False          # horizontal p, v taken from GPS
         self._d_gps_init = False      # vertical p, v taken from GPS
         self._baro_init = False
@@ -474,11 +544,16 @@ class Estimator:
         self._gps_fix: tuple[int, int] | None = None
         self._win: list | None = None             # GPS tilt window
         self._a_kin_lp = [0.0, 0.0, 0.0]   # low-passed a_rot − b, manoeuvre indicator
+        self._still_since: float | None = None    # IMU still on every frame since then
+        self._t_zero_vel: float = -math.inf      # horizon time of the last zero-velocity fusion
+        self._n_zero_vel = 0
+        self._landed = False
         self._rej_since = {"accel": None, "mag": None, "gps_h": None, "gps_d": None}
         # health bookkeeping
         self._ratio = {k: 0.0 for k in _RATIO_KEYS}
         self._ratio_f = {k: 1.0 for k in _RATIO_KEYS}
         self._ratio_t: dict[str, float | None] = {k: None for k in _RATIO_KEYS}
+        self._ratio_t0: dict[str, float] = {}      # time of the first ratio per key
         self._bad: dict[str, int] = {}
         self._gated: dict[str, int] = {}
 
@@ -511,6 +586,14 @@ class Estimator:
                 x[2][0] -= dd
                 x[2][3] -= dd        # baro_alt = −p_d + o is invariant
         self._home = new
+
+    def set_landed(self, landed: bool) -> None:
+        """The land detector's word: on the ground (True) or not known to be (False).
+
+        Only the zero-velocity update uses it: landed, a still IMU is enough; otherwise
+        the estimated speed must also be below ``at_rest_speed_max_m_s``.
+        """
+        self._landed = bool(landed)
 
     # ------------------------------------------------------------------ inputs
     def _count(self, key: str) -> None:
@@ -644,6 +727,12 @@ class Estimator:
             fused |= self._fuse_mag(dxa, R, mag, t)
         if fused:
             R = self._inject_attitude(dxa)
+        # at rest: the IMU still on every frame (checked now, used at the horizon)
+        if dev < p.at_rest_accel_max_m_s2 and ox * ox + oy * oy + oz * oz < self._rest_w2:
+            if self._still_since is None:
+                self._still_since = t
+        else:
+            self._still_since = None
 
         # ---- navigation: rotate the specific force, predict now, buffer, run the horizon ---
         an = R[0] * fx + R[1] * fy + R[2] * fz
@@ -720,7 +809,8 @@ class Estimator:
             elif name == "h":
                 sh = max(sh, v)
             else:
-                sv = max(sv, v)
+                # epv covers white noise and the slow error; the latter is the state g
+                sv = max(sv, math.sqrt(max(v * v - p.gps_alt_wander_m ** 2, 0.0)))
         if self._home is None:
             self._home = (lat, lon, alt, math.cos(lat * _DEG))
             _LOG.info("home set from GPS: %.7f %.7f %.2f m", lat, lon, alt)
@@ -823,7 +913,10 @@ class Estimator:
             for key, label in (("accel", "accel"), ("mag", "mag"), ("gps_pos_ne", "GPS pos"),
                                ("gps_pos_d", "GPS alt"), ("gps_vel_ne", "GPS vel"),
                                ("baro", "baro")):
-                if rf[key] > p.converged_test_ratio:
+                t0 = self._ratio_t0.get(key)
+                if t0 is None or t is None or t - t0 < p.converged_min_history_s:
+                    conv_reasons.append(f"EKF: {label} innovations not checked yet")
+                elif rf[key] > p.converged_test_ratio:
                     conv_reasons.append(f"EKF: {label} innovations high ({rf[key]:.2f})")
         reasons.extend(conv_reasons)
         converged = attitude_ok and position_ok and velocity_ok and not conv_reasons
@@ -834,7 +927,10 @@ class Estimator:
             tilt_sigma_rad=tilt_sig, heading_sigma_rad=head_sig, gyro_bias_sigma_rad_s=bias_sig,
             pos_sigma_ne_m=pos_ne, pos_sigma_d_m=pos_d, vel_sigma_m_s=vel_sig,
             gps_age_s=gps_age, rejected_inputs=dict(self._bad),
-            innovation_rejections=dict(self._gated), reasons=reasons)
+            innovation_rejections=dict(self._gated), reasons=reasons,
+            at_rest=(self._still_since is not None and t is not None
+                     and t - self._still_since >= p.at_rest_min_s),
+            zero_velocity_fusions=self._n_zero_vel)
 
     def _fix_reason(self) -> str | None:
         p = self._prm
@@ -857,7 +953,7 @@ class Estimator:
         if not static:
             if al[0]:
                 self._count("align_restart")
-            self._al = [0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, None]
+            self._al = [0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, None, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
             return
         if al[8] is None:
             al[8] = t
@@ -865,6 +961,12 @@ class Estimator:
         al[1] += fx
         al[2] += fy
         al[3] += fz
+        al[9] += wx
+        al[10] += wy
+        al[11] += wz
+        al[12] += wx * wx
+        al[13] += wy * wy
+        al[14] += wz * wz
         if mag is not None:
             al[4] += 1
             al[5] += mag[0]
@@ -894,24 +996,56 @@ class Estimator:
         Pa = [[0.0] * 8 for _ in range(8)]
         Pa[0][0] = Pa[1][1] = p.init_tilt_sigma_rad ** 2
         Pa[2][2] = p.init_heading_sigma_rad ** 2 if with_mag else math.pi ** 2
+        bg, sb = self._align_gyro_bias(t)
         for i in (3, 4, 5):
-            Pa[i][i] = p.init_gyro_bias_sigma_rad_s ** 2
+            Pa[i][i] = sb * sb
         Pa[6][6] = Pa[7][7] = p.init_accel_bias_sigma_m_s2 ** 2
         self._Pa = Pa
-        self._bg = [0.0, 0.0, 0.0]
+        self._bg = bg
         self._ba = [0.0, 0.0]
         # navigation: at rest (0.5 m/s 1σ) at the alignment point; the horizontal position
-        # is unknown (1 km 1σ) until the first GPS fix resets it, the vertical one is
-        # relative to the alignment point (1 m 1σ) and the baro offset waits for its sample
-        self._xd = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
-        self._xn = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
+        # is unknown (1 km 1σ) until the first GPS fix resets it; the vertical one is the
+        # origin of the height (0 by definition, 1 cm 1σ: the height is measured from where
+        # the vehicle aligned, as PX4's local z from where EKF2 started) and the baro
+        # offset waits for its sample
+        self._xd = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
+        self._xn = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
         sb2 = p.nav_init_accel_bias_sigma_m_s2 ** 2
         self._Ph = [[1e6, 0.0, 0.0], [0.0, 0.25, 0.0], [0.0, 0.0, sb2]]
-        self._Pv = [[1.0, 0.0, 0.0, 0.0], [0.0, 0.25, 0.0, 0.0], [0.0, 0.0, sb2, 0.0],
-                    [0.0, 0.0, 0.0, 1e6]]
+        self._Pv = [[1e-4, 0.0, 0.0, 0.0, 0.0], [0.0, 0.25, 0.0, 0.0, 0.0],
+                    [0.0, 0.0, sb2, 0.0, 0.0], [0.0, 0.0, 0.0, 1e6, 0.0],
+                    [0.0, 0.0, 0.0, 0.0, 0.0]]
         self._aligned = True
         _LOG.info("aligned at t=%.3f s: roll %.2f° pitch %.2f° yaw %.2f°%s", t, roll / _DEG,
                   pitch / _DEG, yaw / _DEG, "" if with_mag else " (no magnetometer)")
+
+    def _align_gyro_bias(self, t: float) -> tuple[list[float], float]:
+        """Gyro bias and its 1σ from the static alignment window, or (0, prior) if it moved.
+
+        At rest the gyro reads its bias plus white noise (the earth's rate, 7e-5 rad/s at
+        most, is below the noise of a MEMS gyro and not modelled): the window mean
+        estimates the bias with 1σ = N_g / √T.  It is used only if the window really was
+        still: every axis's sample spread within ``align_gyro_still_factor`` × the noise
+        per sample and the mean within 3σ of the bias prior; otherwise a slow rotation
+        (a vehicle carried by hand) would be taken for bias, and the prior is kept.
+        """
+        p = self._prm
+        al = self._al
+        n = al[0]
+        T = t - al[8]
+        if n < 10 or T <= 0.0:
+            return [0.0, 0.0, 0.0], p.init_gyro_bias_sigma_rad_s
+        dt = T / max(n - 1, 1)
+        noise = p.gyro_noise_rad_s_rthz / math.sqrt(dt)            # 1σ per sample
+        mean = [al[9] / n, al[10] / n, al[11] / n]
+        for i in range(3):
+            var = max(al[12 + i] / n - mean[i] * mean[i], 0.0)
+            if (var > (p.align_gyro_still_factor * noise) ** 2
+                    or abs(mean[i]) > 3.0 * p.init_gyro_bias_sigma_rad_s):
+                self._count("align_gyro_not_still")
+                return [0.0, 0.0, 0.0], p.init_gyro_bias_sigma_rad_s
+        sigma = p.gyro_noise_rad_s_rthz / math.sqrt(T)
+        return mean, min(sigma, p.init_gyro_bias_sigma_rad_s)
 
     # ------------------------------------------------------------------ attitude filter
     def _propagate_attitude_cov(self, R, dt: float) -> None:
@@ -1106,6 +1240,7 @@ class Estimator:
                 acc = a - x[2]
                 x[0] += x[1] * dt + acc * h2
                 x[1] += acc * dt
+            self._xd[2][4] *= 1.0 - dt * self._nav_q[5]        # g: Gauss-Markov
             self._propagate_nav_cov(dt)
             w = self._win
             if w is not None:
@@ -1118,6 +1253,9 @@ class Estimator:
                 w[10] += dt
         if baro is not None:
             self._fuse_baro(baro, t_e)
+        ss = self._still_since
+        if ss is not None and t_e - self._t_zero_vel >= self._prm.zero_velocity_interval_s:
+            self._zero_velocity(ss, t_e)
         pend = self._gps_pending
         while pend and pend[0][0] <= t_e + 0.5 * dt + 1e-9:
             gm = pend.popleft()
@@ -1128,33 +1266,80 @@ class Estimator:
                 continue
             self._fuse_gps(gm, t_e)
 
-    def _propagate_nav_cov(self, dt: float) -> None:
-        """P ← Φ P Φᵀ + Q for [p, v, b] (and o on D) with p' = v, v' = a − b."""
+    def _zero_velocity(self, still_since: float, t_e: float) -> None:
+        """At rest without GPS velocity: fuse v_ned = 0 (as EKF2's zero-velocity update).
+
+        Without aiding the velocity would integrate the tilt and bias errors (metres of
+        drift a minute); standing still, the IMU says it is 0.  Only while no GPS velocity
+        was fused for ``gps_timeout_s``: with GPS, the GPS knows better than a still IMU,
+        which cannot tell rest from a drift at constant velocity.  The still interval must
+        cover the horizon frame (it is ``gps_delay_s`` old) by ``at_rest_min_s``.
+        """
         p = self._prm
+        tv = self._t_gps_vel_fused
+        if self._t_imu is None or (tv is not None and self._t_imu - tv < p.gps_timeout_s):
+            return
+        if t_e - still_since < p.at_rest_min_s:
+            return
+        if not self._landed:
+            xn = self._xn
+            v2 = xn[0][1] ** 2 + xn[1][1] ** 2 + xn[2][1] ** 2
+            if v2 > p.at_rest_speed_max_m_s ** 2:
+                return
+        self._t_zero_vel = t_e
+        r = p.zero_velocity_noise_m_s ** 2
+        xd = self._xd
+        # N and E share one covariance and one gain (the gain does not depend on y)
+        K, _, _ = _kf_scalar(self._Ph, (0.0, 1.0, 0.0), 0.0, r, 1.0, force=True)
+        for axis in (0, 1):
+            y = -xd[axis][1]
+            self._apply_nav(axis, [k * y for k in K], t_e)
+        y = -xd[2][1]
+        K, _, _ = _kf_scalar(self._Pv, (0.0, 1.0, 0.0, 0.0, 0.0), y, r, 1.0, force=True)
+        self._apply_nav(2, [k * y for k in K], t_e)
+        self._n_zero_vel += 1
+
+    def _propagate_nav_cov(self, dt: float) -> None:
+        """P ← Φ P Φᵀ + Q for [p, v, b] (and o, g on D) with p' = v, v' = a − b, o' = w_o,
+        g' = −g/τ + w_g (the exponential to first order: dt/τ ≤ 1e-4).
+
+        Written out per entry (P symmetric): with c = −dt²/2, Φ = [[1, dt, c], [0, 1, −dt],
+        [0, 0, 1]] on [p, v, b], identity on o and φ = 1 − dt/τ on g.  The stationary
+        variance of g is 2σ² in the home frame (the error relative to the first fix, see
+        _fuse_gps).
+        """
+        qv, qbh, qbd, qo, qg, itau = self._nav_q
+        qv *= dt
         c = -0.5 * dt * dt
-        d = -dt
-        qv = (p.nav_accel_noise_m_s2_rthz ** 2) * dt
-        for P, qb, n in ((self._Ph, p.nav_accel_bias_walk_ne_m_s3_rthz, 3),
-                         (self._Pv, p.nav_accel_bias_walk_d_m_s3_rthz, 4)):
+        for P in (self._Ph, self._Pv):
             P0, P1, P2 = P[0], P[1], P[2]
-            # M = Φ P (rows p, v; row b unchanged)
-            M0 = [P0[j] + dt * P1[j] + c * P2[j] for j in range(n)]
-            M1 = [P1[j] + d * P2[j] for j in range(n)]
-            # P' = M Φᵀ
-            pp = M0[0] + dt * M0[1] + c * M0[2]
-            pv = M0[1] + d * M0[2]
-            vv = M1[1] + d * M1[2]
-            P0[0] = pp
-            P0[1] = P1[0] = pv
-            P0[2] = P2[0] = M0[2]
-            P1[1] = vv + qv
-            P1[2] = P2[1] = M1[2]
-            P2[2] += (qb * qb) * dt
-            if n == 4:
-                P3 = P[3]
-                P0[3] = P3[0] = M0[3]
-                P1[3] = P3[1] = M1[3]
-                P3[3] += (p.baro_drift_m_rts ** 2) * dt
+            p00, p01, p02, p11, p12, p22 = P0[0], P0[1], P0[2], P1[1], P1[2], P2[2]
+            # rows p, v of Φ P
+            m00 = p00 + dt * p01 + c * p02
+            m01 = p01 + dt * p11 + c * p12
+            m02 = p02 + dt * p12 + c * p22
+            m11 = p11 - dt * p12
+            m12 = p12 - dt * p22
+            P0[0] = m00 + dt * m01 + c * m02
+            P0[1] = P1[0] = m01 - dt * m02
+            P0[2] = P2[0] = m02
+            P1[1] = m11 - dt * m12 + qv
+            P1[2] = P2[1] = m12
+            if len(P0) == 3:
+                P2[2] = p22 + qbh * dt
+                continue
+            P2[2] = p22 + qbd * dt
+            P3, P4 = P[3], P[4]
+            p03, p13, p23, p04, p14, p24 = P0[3], P1[3], P2[3], P0[4], P1[4], P2[4]
+            P0[3] = P3[0] = p03 + dt * p13 + c * p23
+            P1[3] = P3[1] = p13 - dt * p23
+            P3[3] += qo * dt
+            phi = 1.0 - dt * itau
+            P0[4] = P4[0] = phi * (p04 + dt * p14 + c * p24)
+            P1[4] = P4[1] = phi * (p14 - dt * p24)
+            P2[4] = P4[2] = phi * p24
+            P3[4] = P4[3] = phi * P3[4]
+            P4[4] = phi * phi * P4[4] + qg * dt
 
     def _apply_nav(self, axis: int, delta: Sequence[float], t_e: float) -> None:
         """Add δx to the delayed state of one axis and Φ(τ) δx to the current state."""
@@ -1167,8 +1352,8 @@ class Estimator:
         xn[0] += dp + tau * dv - 0.5 * tau * tau * db
         xn[1] += dv - tau * db
         xn[2] += db
-        if len(delta) == 4:
-            xn[3] += delta[3]
+        if len(delta) > 3:
+            xn[3] += delta[3]       # the baro offset; g (delta[4]) lives at the horizon only
 
     def _fuse_baro(self, z: float, t_e: float) -> None:
         p = self._prm
@@ -1180,12 +1365,12 @@ class Estimator:
             self._xn[2][3] = xd[3]
             r = p.baro_noise_m ** 2
             P[3][3] = P[0][0] + r
-            for i in range(3):
+            for i in (0, 1, 2, 4):
                 P[i][3] = P[3][i] = P[i][0]
             self._baro_init = True
             return
         y = z - (-xd[0] + xd[3])
-        K, ratio, ok = _kf_scalar(P, (-1.0, 0.0, 0.0, 1.0), y, p.baro_noise_m ** 2,
+        K, ratio, ok = _kf_scalar(P, (-1.0, 0.0, 0.0, 1.0, 0.0), y, p.baro_noise_m ** 2,
                                   p.gate_baro_sigma)
         self._note_ratio("baro", ratio, t_e)
         if ok:
@@ -1252,17 +1437,32 @@ class Estimator:
         # ---- vertical ----
         since = self._rej_since["gps_d"]
         xv = xd[2]
+        if not self._d_gps_init and self._Pv[0][0] < rp_d:
+            # The height reference is the alignment point, carried by the barometer (or
+            # still by the alignment itself): the first fix only names its altitude (home).  In that frame the GPS altitude
+            # error is g = (w − w₀) − n₀: it starts at the white noise n₀ of the home fix
+            # and wanders (variance towards 2σ²) as the receiver's slow error w moves.
+            self._apply_nav(2, [0.0, 0.0, 0.0, 0.0, -xv[4]], t_e)
+            P = self._Pv
+            for i in range(5):
+                P[i][4] = P[4][i] = 0.0
+            P[4][4] = rp_d
+            self._d_gps_init = True
+            self._rej_since["gps_d"] = since = None
         if not self._d_gps_init or (since is not None and t_e - since > p.gps_reset_after_s):
             if self._d_gps_init:
                 self._gate_count("gps_reset_d")
             dp = zd - xv[0]
-            # keep baro_alt = −p_d + o consistent through the jump
-            self._apply_nav(2, [dp, vd - xv[1], 0.0, dp if self._baro_init else 0.0], t_e)
+            # keep baro_alt = −p_d + o consistent through the jump; the slow GPS error g
+            # restarts at 0 (the white error of this fix is in p_d)
+            self._apply_nav(2, [dp, vd - xv[1], 0.0, dp if self._baro_init else 0.0,
+                                -xv[4]], t_e)
             P = self._Pv
             Pb = P[2][2]
             Po = P[3][3]
-            self._Pv = [[rp_d, 0.0, 0.0, 0.0], [0.0, rv_d, 0.0, 0.0], [0.0, 0.0, Pb, 0.0],
-                        [0.0, 0.0, 0.0, Po]]
+            self._Pv = [[rp_d, 0.0, 0.0, 0.0, 0.0], [0.0, rv_d, 0.0, 0.0, 0.0],
+                        [0.0, 0.0, Pb, 0.0, 0.0], [0.0, 0.0, 0.0, Po, 0.0],
+                        [0.0, 0.0, 0.0, 0.0, 0.0]]
             if self._baro_init:
                 r = p.baro_noise_m ** 2
                 self._Pv[3][3] = rp_d + r
@@ -1274,8 +1474,13 @@ class Estimator:
             ok_all = True
             for key, idx, r, gate, z in (("gps_pos_d", 0, rp_d, p.gate_gps_pos_sigma, zd),
                                          ("gps_vel_d", 1, rv_d, p.gate_gps_vel_sigma, vd)):
-                y = z - xv[idx]
-                h = (1.0, 0.0, 0.0, 0.0) if idx == 0 else (0.0, 1.0, 0.0, 0.0)
+                # GPS altitude: p_d + g + white noise; velocity: v_d + white noise
+                if idx == 0:
+                    y = z - xv[0] - xv[4]
+                    h = (1.0, 0.0, 0.0, 0.0, 1.0)
+                else:
+                    y = z - xv[1]
+                    h = (0.0, 1.0, 0.0, 0.0, 0.0)
                 K, ratio, ok = _kf_scalar(P, h, y, r, gate)
                 self._note_ratio(key, ratio, t_e)
                 if ok:
@@ -1352,10 +1557,17 @@ class Estimator:
         self._ratio[key] = ratio
         t0 = self._ratio_t[key]
         self._ratio_t[key] = t
-        if t0 is None:
-            return
-        a = min(1.0, max(t - t0, 0.0) / self._prm.test_ratio_filter_tau_s)
         rf = self._ratio_f
+        if t0 is None:
+            self._ratio_t0[key] = t
+            return
+        # a running mean until the history is one time constant long, then the
+        # low-pass: the filtered ratio is an average of what was seen, not a fixed wait
+        # from its start value
+        dt = max(t - t0, 0.0)
+        span = t - self._ratio_t0[key]
+        tau = self._prm.test_ratio_filter_tau_s
+        a = min(1.0, dt / min(tau, span)) if span > 0.0 else 1.0
         rf[key] += a * (min(ratio, 10.0) - rf[key])
 
 
