@@ -39,15 +39,18 @@ def fly_gap(run_dir, instance: int, gap_s: float, height_m: float, estimator: st
         assert g.recv("HEARTBEAT", 20.0) is not None, sim.logs()
         g.mav.param_set_send(sim.sysid, 1, b"MIS_TAKEOFF_ALT", height_m, M.MAV_PARAM_TYPE_REAL32)
         assert g.recv("PARAM_VALUE", 3.0, lambda p: p.param_id == "MIS_TAKEOFF_ALT")
+        # as on PX4: NAV_TAKEOFF selects Takeoff, arming then climbs to MIS_TAKEOFF_ALT
         deadline = time.monotonic() + 120.0
-        ack = None
-        while time.monotonic() < deadline:        # the EKF needs a while to be armable
-            ack = g.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
-                            math.nan)
-            if ack is not None and ack.result == M.MAV_RESULT_ACCEPTED:
-                break
-            g.drain(1.0)
-        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, sim.logs()
+        for command, params in ((M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan,
+                                                         math.nan, math.nan)),
+                                (M.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0, 0, 0, 0, 0, 0))):
+            ack = None
+            while time.monotonic() < deadline:    # the EKF needs a while to be armable
+                ack = g.command(command, *params)
+                if ack is not None and ack.result == M.MAV_RESULT_ACCEPTED:
+                    break
+                g.drain(1.0)
+            assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, sim.logs()
         # 1 m below: the EKF hovers up to a few dm off its reference height (issue 19 item 4)
         up = g.wait(lambda p: p.relative_alt > (height_m - 1.0) * 1000, 300.0,
                     "GLOBAL_POSITION_INT")
