@@ -39,6 +39,44 @@ def printed():
     return _printed
 
 
+EPS = float(np.finfo(float).eps)      # 2.2e-16, one ulp of 1.0
+# Round-off floor of max|ẋ| at a working point.  The largest single term of any row of ẋ
+# there is the motor-voltage term of Ω̇, S = u/(R_m K_Q I_w) (docs/model.md §5:
+# i = (u − Ω/K_V)/R_m, G_m = (i − i0)/K_Q, I_w Ω̇ = G_m − Q): 535 rad/s²/V × 4.46 V =
+# 2.4e3 rad/s² at hover.  A trim evaluates u from (Ω, Q) and then Ω̇ from u: about ten
+# roundings of intermediates whose sizes add up to ≈ 4.3 S, each ≤ ½ ulp, so ≲ 2.2 ε S in
+# the worst case (the 1.16e−12 seen at 8 m/s on another machine is 2.2 ε S).  C = 16 leaves
+# a factor 7 for the loads themselves (Q enters twice, through the warm-started thrust
+# solve).  At hover, 16 ε S = 8.5e−12: still 60× below the 5e−10 rad/s² that a thrust
+# solve stopping at its tolerance instead of round-off produced (docs/model.md §3.6 step 4).
+TRIM_ROUNDING_C = 16
+# trim_hover bisects Ω to hi − lo < 1e−13 hi (sitl/model/model.py _hover_rotor): the midpoint
+# is within ½·1e−13·Ω_h of the root, which moves v̇_z by Σ_j ∂T_j/∂Ω / m ≤ 4·2T_h/(m Ω_h)
+# (T ∝ Ω² at fixed inflow; inflow only lowers the slope) = 0.054 s⁻¹: ≤ 9.8e−13 m/s².
+HOVER_BISECTION_REL = 1e-13
+
+
+def _trim_residual_bound(c, trim) -> float:
+    """Largest max|ẋ| (rows v..Ω) that a correct trim can leave, from its round-off.
+
+    ``trim`` is a :class:`sitl.model.Trim` or the dict of ``quadsitl trim --json``.
+    """
+    get = trim.get if isinstance(trim, dict) else lambda key: getattr(trim, key)
+    scale = float(np.max(get("voltage_V"))) / (c.R_m * c.K_Q * c.I_w)
+    bound = TRIM_ROUNDING_C * EPS * scale
+    if get("speed_m_s") == 0.0 and get("climb_m_s") == 0.0:
+        omega = float(np.max(get("omega_rad_s")))
+        slope = 4.0 * 2.0 * float(np.max(get("thrust_N"))) / (c.mass * omega)
+        bound = max(bound, 2.0 * slope * 0.5 * HOVER_BISECTION_REL * omega)   # ×2 safety
+    return bound
+
+
+@pytest.fixture(scope="session")
+def trim_residual_bound():
+    """``trim_residual_bound(c, trim)``: the round-off bound on ``trim.residual``."""
+    return _trim_residual_bound
+
+
 @pytest.fixture(scope="session")
 def model() -> Model:
     """The paper's vehicle, extended variant, '+' layout."""

@@ -34,7 +34,7 @@ def runs(tmp_path_factory):
     return out
 
 
-def test_hover_json(runs, printed):
+def test_hover_json(runs, printed, model, trim_residual_bound):
     """§6, §7.1: hover at Ω = 361.09 rad/s and 4.463 V on every motor, 90.9 W."""
     code, stdout, stderr = runs["hover"]
     assert code == 0, stderr
@@ -45,10 +45,10 @@ def test_hover_json(runs, printed):
         printed(volts, "4.463")
     printed(trim["omega_mean_rad_s"], "361.0866")
     printed(trim["power_el_W"], "90.9")
-    assert trim["residual"] < 1e-12
+    assert trim["residual"] < trim_residual_bound(model.c, trim)   # round-off (conftest.py)
 
 
-def test_five_metre_json(runs, printed):
+def test_five_metre_json(runs, printed, model, trim_residual_bound):
     """§6: 5 m/s level flight, pitch −6.84°, mean Ω 333.88 rad/s, 70.2 W.
 
     Rotor speeds (327.9, 332.2, 343.3, 332.1) rad/s.
@@ -62,7 +62,7 @@ def test_five_metre_json(runs, printed):
     printed(trim["power_el_W"], "70.2")
     for value, text in zip(trim["omega_rad_s"], ("327.9", "332.2", "343.3", "332.1")):
         printed(value, text)
-    assert trim["residual"] < 1e-9
+    assert trim["residual"] < trim_residual_bound(model.c, trim)   # round-off (conftest.py)
 
 
 def test_simple_thrust_json(runs, printed):

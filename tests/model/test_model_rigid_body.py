@@ -52,14 +52,15 @@ def _rk4_run(deriv, x, h, n):
 
 # --- check 1 ------------------------------------------------------------------------------
 
-def test_hover_trim_is_an_equilibrium(model, hover, env, printed):
-    """§7.1: Ω_h = 361.0866 rad/s, u_h = 4.46331 V, max|ẋ| < 1e−12."""
+def test_hover_trim_is_an_equilibrium(model, hover, env, printed, trim_residual_bound):
+    """§7.1: Ω_h = 361.0866 rad/s, u_h = 4.46331 V, max|ẋ| at round-off (< 1e−11)."""
     printed(hover.omega_rad_s[0], "361.0866")
     printed(hover.voltage_V[0], "4.46331")
     assert np.all(hover.omega_rad_s == hover.omega_rad_s[0])
     xdot = model.derivative(hover.state, hover.voltage_V, env)
-    assert np.max(np.abs(xdot)) < 1e-12
-    assert hover.residual < 1e-12
+    bound = trim_residual_bound(model.c, hover)        # 16 ε × max term of Ω̇ (conftest.py)
+    assert np.max(np.abs(xdot)) < bound
+    assert hover.residual < bound
 
 
 def test_rounded_hover_values_are_only_near_equilibrium(model, hover, env):
@@ -69,6 +70,9 @@ def test_rounded_hover_values_are_only_near_equilibrium(model, hover, env):
     """
     x = make_state(omega=np.full(4, OMEGA_H))
     xdot = model.derivative(x, np.full(4, U_H), env)
+    # |Ω_h − 361.0866| = 4.4e−5 rad/s (½ unit of the 4th decimal at most: 5e−5) times
+    # ∂v̇_z/∂Ω = 4·2T_h/(m Ω_h) = 0.054 s⁻¹ gives 2.4e−6 (≤ 2.7e−6) m/s²; the bounds are that
+    # figure ÷24 and ×4, far from both round-off (1e−14) and a state that ignores Ω (0)
     assert 1e-7 < abs(xdot[dyn.X_V + 2]) < 1e-5
 
 

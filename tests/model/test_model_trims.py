@@ -22,11 +22,13 @@ TRIMS = [
     ((2.0, 1.0), ("-2.15", "375.47", "98.8"), ("-0.48", "362.61")),
 ]
 
-# The §6 table quotes residuals max|ẋ| < 4e−13 for the reference.  In double
-# precision that is the resolution floor, not a property of the model: one ulp of
-# u_j (8.9e−16 V) moves Ω̇_j by 535 rad/s²/V × 8.9e−16 V = 4.8e−13.  We hold the
-# trims to 1e−12, well inside §8's acceptance bound of 1e−9.
-RESIDUAL_FLOOR = 1e-12
+# The §6 table quotes residuals max|ẋ| < 4e−13 for the reference.  In double precision that
+# is the round-off floor, not a property of the model, and it moves with the machine: the
+# bound is conftest.py's trim_residual_bound (16 ε S, S = the largest term of Ω̇, ≈ 8.5e−12).
+# least_squares stops on gtol/xtol 1e−14 (sitl/model/model.py trim_flight): either the
+# gradient is at its round-off floor, or the last step was < 1e−14 |z| ≈ 7e−12 rad/s in Ω,
+# which moves ω̇ by ≤ 4 l 2T/(J_xx Ω) × 7e−12 = 6.5e−12 rad/s², inside the same bound.  Both
+# stay far inside §8's acceptance bound of 1e−9 and below the 5e−10 of the warm-start bug.
 
 
 def _level_state(roll, pitch, v_ned, omega):
@@ -40,7 +42,8 @@ def trims(model, simple_model):
 
 
 @pytest.mark.parametrize("point, extended, simple", TRIMS)
-def test_steady_flight_trims(trims, printed, point, extended, simple):
+def test_steady_flight_trims(trims, printed, trim_residual_bound, model, point, extended,
+                             simple):
     """§6 table: pitch, mean Ω and P_el (Σ u_j i_j) of both models."""
     trim_e, trim_s = trims[point]
     printed(math.degrees(trim_e.pitch_rad), extended[0])
@@ -49,15 +52,17 @@ def test_steady_flight_trims(trims, printed, point, extended, simple):
     printed(math.degrees(trim_s.pitch_rad), simple[0])
     printed(float(np.mean(trim_s.omega_rad_s)), simple[1])
     for trim in (trim_e, trim_s):
-        assert trim.residual < RESIDUAL_FLOOR
+        assert trim.residual < trim_residual_bound(model.c, trim)   # the motor is the same
+        # P_el is Σ u_j i_j summed by np.dot: 4 products and 3 sums, ≤ 4 ε relative; ×~10
         assert trim.power_el_W == pytest.approx(float(np.dot(trim.voltage_V, trim.current_A)),
                                                 rel=1e-14)
 
 
 @pytest.mark.parametrize("variant", ["extended", "simple_thrust"])
 @pytest.mark.parametrize("point", [vv for vv, _, _ in TRIMS])
-def test_trim_state_is_an_equilibrium(model, simple_model, trims, env, variant, point):
-    """§8: re-evaluating ẋ at the trim gives max|ẋ| < 1e−12, whatever the warm start.
+def test_trim_state_is_an_equilibrium(model, simple_model, trims, env, trim_residual_bound,
+                                      variant, point):
+    """§8: re-evaluating ẋ at the trim stays at round-off, whatever the warm start.
 
     Regression: a warm start on the root used to cost 5e−10 rad/s² in Ω̇ (§3.6 step 4).
     """
@@ -68,7 +73,7 @@ def test_trim_state_is_an_equilibrium(model, simple_model, trims, env, variant, 
     cold = m.derivative(trim.state, trim.voltage_V, env)
     again = m.derivative(trim.state, trim.voltage_V, env)   # warm start on the root
     for xdot in (first, cold, again):
-        assert np.max(np.abs(xdot[dyn.X_V:dyn.X_SOC])) < RESIDUAL_FLOOR
+        assert np.max(np.abs(xdot[dyn.X_V:dyn.X_SOC])) < trim_residual_bound(m.c, trim)
     # The position and attitude-rate rows are exactly the state's velocity and zero rates.
     assert np.array_equal(first[dyn.X_P:dyn.X_P + 3], trim.state[dyn.X_V:dyn.X_V + 3])
 
@@ -129,11 +134,12 @@ def test_excess_power_climb(model, simple_model, trims, omega_h, u_h, env, print
         trims[(5.0, 0.0)][1].omega_rad_s)
 
 
-def test_exact_zero_rotor_positions_do_not_change_trims(model):
+def test_exact_zero_rotor_positions_do_not_change_trims(model, trim_residual_bound):
     """§1: hub positions with cos 270°-sized residues (1e−17) give the same trims.
 
-    docs/model.md computed Ω within 4.1e−12 rad/s.  The '+' layout is stored with exact zeros; the residues of a cos/sin layout
-    must not put the inner Glauert solve on a degenerate branch (§3.6 step 5).
+    The '+' layout is stored with exact zeros; the residues of a cos/sin layout must not
+    put the inner Glauert solve on a degenerate branch (§3.6 step 5), which would move the
+    induced velocity by O(v_h) and Ω by O(1 rad/s).
     """
     c = model.c
     assert np.count_nonzero(c.rotor_pos[:, 0:2]) == 4             # exact 0 and ±l
@@ -145,7 +151,16 @@ def test_exact_zero_rotor_positions_do_not_change_trims(model):
     other.c = other.c._replace(rotor_pos=residues)
     for speed, climb in ((5.0, 0.0), (2.0, 1.0)):
         a, b = model.trim_flight(speed, climb), other.trim_flight(speed, climb)
-        assert np.max(np.abs(a.omega_rad_s - b.omega_rad_s)) < 4.1e-12
+        # The residues move the loads by ~1e−17 m × T/l, far below round-off, so a and b are
+        # the same equilibrium, each found to its residual r ≤ trim_residual_bound.  The
+        # weakest direction in Ω is the yaw pattern (±Ω_j): it changes ω̇_z by
+        # Σ_j 2Q_j/Ω_j / J_zz per rad/s (Q ∝ Ω²), so each trim's Ω is within
+        # r J_zz / Σ_j (2Q_j/Ω_j) ≈ 3e−10 rad/s of the root; the two differ by at most twice
+        # that (docs/model.md's 4.1e−12 was one machine's figure, not a bound).
+        q_j = (a.current_A - c.i0) / c.K_Q                        # G_m = Q, friction full
+        weakest = float(np.sum(2.0 * q_j / a.omega_rad_s)) / c.Jzz
+        r = max(trim_residual_bound(c, a), trim_residual_bound(c, b))
+        assert np.max(np.abs(a.omega_rad_s - b.omega_rad_s)) < 2.0 * r / weakest
 
 
 # --- trims that do not exist --------------------------------------------------------------
