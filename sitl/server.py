@@ -425,11 +425,15 @@ class PlantServer:
         return "stopped"
 
     def _poll_until(self, deadline: float) -> None:
+        # Fixed: past the deadline this returned without reading the socket, so a real-time
+        # plant that had fallen behind ran its catch-up frames deaf: commands and the
+        # autopilot's first heartbeat waited, and the actuator timeout could cut motors
+        # whose autopilot was answering.  It now reads what has arrived at least once.
         while self.running:
             remaining = deadline - time.monotonic()
+            self._poll(max(remaining, 0.0))
             if remaining <= 0:
                 return
-            self._poll(remaining)
 
     def _run_realtime(self) -> str:
         plant = self.plant

@@ -199,6 +199,8 @@ class Responder:
         self._answer_bytes = {}
         self._last_hello = -1e9
         self.hello_s = hello_s    # heartbeat period while no frame comes
+        self.arrival_wall = {}    # t_us -> time.monotonic() when that frame first arrived
+        self.hello_wall = []      # time.monotonic() of every heartbeat sent
 
     @property
     def port(self) -> int:
@@ -214,6 +216,7 @@ class Responder:
         self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR,
                                             mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 0))
         self._last_hello = time.monotonic()
+        self.hello_wall.append(self._last_hello)
 
     def actuator_bytes(self, t_us: int, controls, armed: bool) -> bytes:
         msg = self.mav.hil_actuator_controls_encode(
@@ -245,6 +248,7 @@ class Responder:
         self.received.append(t_us)
         if not self.frames or t_us > self.frames[-1]:
             self.frames.append(t_us)
+            self.arrival_wall[t_us] = time.monotonic()
             for m in msgs:
                 kind = m.get_type()
                 self.latest[kind] = m
@@ -309,6 +313,38 @@ class Responder:
                     self.pending = t_us
                     return
                 self._answer(t_us)
+
+    def listen(self, plant: PlantProcess, wall_timeout: float = 60.0) -> None:
+        """Take frames in (``frames``, ``arrival_wall``) without answering, until ``plant`` exits."""
+        deadline = time.monotonic() + wall_timeout
+        self.sock.setblocking(False)
+        while plant.running():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"plant still running after {wall_timeout} s")
+            if not select.select([self.sock], [], [], 0.05)[0]:
+                continue
+            while True:
+                try:
+                    data, _ = self.sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                self._datagram(data)
+
+    def schedule_origin_wall(self, speed: float) -> float:
+        """The wall time W0 at which a plant paced at ``speed`` was at t = 0 (estimate, ≥ W0)."""
+        return min(w - t * 1e-6 / speed for t, w in self.arrival_wall.items())
+
+    def schedule_lateness_s(self, speed: float) -> dict:
+        """t_us -> how late (wall s) each frame arrived behind the plant's pacing schedule.
+
+        A plant paced at ``speed`` sends frame t at wall W0 + t/speed or later, never earlier
+        (sitl/server.py ``_run_realtime``); W0 is estimated by the earliest arrival.  The
+        lateness is the plant's own delay plus this process's: both are what a busy machine
+        adds, in wall seconds.  (If the plant re-anchored its schedule, > 0.5 s behind, the
+        later frames count as late: an over-estimate.)
+        """
+        w0 = self.schedule_origin_wall(speed)
+        return {t: w - t * 1e-6 / speed - w0 for t, w in self.arrival_wall.items()}
 
     def run_to_exit(self, plant: PlantProcess, wall_timeout: float = 120.0) -> None:
         """Answer frames until the plant process exits (``--duration``)."""

@@ -233,6 +233,13 @@ def test_lossy_link_lockstep_recovers_every_frame(tmp_path, u_hover, reference_r
 
 def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path, u_hover,
                                                                         vehicle):
+    """Real time at 4x: motors on while answered, held for the timeout, then off; it falls.
+
+    Every bound on simulated time here is stated in the wall-clock delays the run itself
+    measured (``Responder.schedule_lateness_s``): on a busy machine a frame reaches the
+    responder late, and at 4x each wall millisecond is 4 simulated ones.  Nothing is a guess
+    at how busy the machine is.
+    """
     speed, timeout_s, T = 4.0, 0.25, 6.0
     with PlantProcess(tmp_path, "--speed", speed, "--actuator-timeout", timeout_s,
                       "--duration", T, *airborne_args(tmp_path, z_m=-4.0)) as plant:
@@ -240,30 +247,55 @@ def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path
         try:
             r.run(1.2)                      # answer up to 1.2 s, then fall silent
             wall0 = time.monotonic()
-            plant.wait(30)
+            r.listen(plant)                 # go on timing the frames, answering none
             wall = time.monotonic() - wall0
+            plant.wait(10)
         finally:
             r.close()
         assert plant.proc.returncode == 0, plant.output()
         log = plant.truth()
-    t_first, t_last = min(r.answers) * 1e-6, max(r.answers) * 1e-6
+    t_first_us, t_last_us = min(r.answers), max(r.answers)
+    t_first, t_last = t_first_us * 1e-6, t_last_us * 1e-6
+    late = r.schedule_lateness_s(speed)
+    w0 = r.schedule_origin_wall(speed)
     t = log["t_s"]
     cmd = log["u1_cmd_V"]
-    # the responder found the plant early (wall start-up jitter on a loaded machine)
+    # Slack in simulated time for what is not wall delay: the truth log's row period
+    # (--log-rate 50 Hz: 0.02 s), one frame (250 Hz: 0.004 s; the plant reads its socket
+    # once per frame) and the answer's encode + loopback transit (≤ 2 ms wall, 0.008 s at
+    # 4x): 0.032 s, ×1.25 → 0.04 s.
+    slack_s = 0.04
+    # The responder found the plant at its first heartbeat the plant could take: frames
+    # start once the plant has a peer.  The plant's sim time when a heartbeat arrives is at
+    # most speed × (its wall time − W0).  (The vehicle falls from the start: the checks at
+    # the end need the answers to start within ~1 s.)
+    hello = min((w for w in r.hello_wall if w >= w0), default=w0)
+    assert t_first <= speed * (hello - w0) + speed * r.hello_s + slack_s, (t_first, hello - w0)
     assert t_first < 1.0
     # flying on the commands from the first answer on (it takes effect when it arrives:
-    # within a few frames, however the responder was scheduled) to the last
+    # the first answer left when frame t_first reached the responder, late[t_first] wall
+    # seconds behind the schedule, and the plant reads it on its next frame) to the last
     answered = (t > t_first) & (t <= t_last)
     t_on = t[answered][np.flatnonzero(cmd[answered] > 4.0)[0]]
-    assert t_on - t_first < 0.1
+    assert t_on - t_first <= speed * late[t_first_us] + slack_s, (t_on, t_first,
+                                                                  late[t_first_us])
     assert np.all(cmd[(t >= t_on) & (t <= t_last)] > 4.0)
     t_cut = t[np.flatnonzero((t > t_last) & (cmd == 0.0))[0]]
     assert np.all(cmd[t >= t_cut] == 0.0)                       # and never again
-    # the ESCs held the last command for the timeout: 0.25 s wall = 1 s simulated at 4x
-    # (less if the plant fell behind the wall clock, never more)
-    assert 0.3 * speed * timeout_s < t_cut - t_last <= speed * timeout_s + 0.05
-    # paced: never faster than 4x the wall clock
-    assert wall > 0.9 * (T - 1.2) / speed
+    # The ESCs held the last command for the timeout, 0.25 s wall = 1 s simulated at 4x,
+    # counted from the last answer's arrival (late[t_last] behind), less whatever the plant
+    # itself fell behind its schedule meanwhile (at most the lateness of the frames then).
+    t_cut_us = min(f for f in r.frames if f >= round(t_cut * 1e6))
+    behind = max(late[f] for f in r.frames if t_last_us <= f <= t_cut_us)
+    held = t_cut - t_last
+    assert (speed * (timeout_s - behind) < held
+            <= speed * (late[t_last_us] + timeout_s) + slack_s), (held, behind, late[t_last_us])
+    # paced: never faster than 4x the wall clock.  run(1.2) returned on frame r.pending,
+    # which reached us late[r.pending] behind the schedule; the plant then still had
+    # T − t_pending to run, which takes at least that / speed of wall time.
+    t_pending = r.pending * 1e-6
+    assert wall >= (T - t_pending) / speed - late[r.pending] - 0.002, (wall, t_pending,
+                                                                       late[r.pending])
     # ... falls and lands: comes to rest at the rest height, level
     m, g = vehicle.body.mass_kg, vehicle.environment.gravity_m_s2
     gear = np.array(vehicle.ground.gear_points_b_m).reshape(-1, 3)
