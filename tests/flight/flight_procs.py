@@ -186,6 +186,9 @@ class MavlinkFlight:
         self.last = {}
         self.send_heartbeats = True
         self._hb_wall = -math.inf
+        self.heartbeat_sim_s = []     # sim_s as this GCS knew it when each heartbeat left
+        self.heartbeat_wall = []      # time.monotonic() when each heartbeat left
+        self.text_wall = []           # time.monotonic() when each of ``texts`` arrived
         self.texts: list[str] = []
         self.reached: list[int] = []
 
@@ -214,13 +217,22 @@ class MavlinkFlight:
         self.plant.__exit__(*exc)
 
     # --- link -------------------------------------------------------------------------------
-    def pump(self, timeout: float = 0.01):
+    def _heartbeat_due(self):
         now = time.monotonic()
         if self.send_heartbeats and now - self._hb_wall > 0.2:     # a GCS at 5 Hz
             self._hb_wall = now
+            self.heartbeat_sim_s.append(self.sim_s)
+            self.heartbeat_wall.append(now)
             self.heartbeat()
+
+    def pump(self, timeout: float = 0.01):
+        self._heartbeat_due()
         m = self.link.recv_match(blocking=True, timeout=timeout)
         while m is not None:
+            # Fixed: on a busy machine this loop could spend seconds on a backlog of
+            # telemetry with no heartbeat going out, so the vehicle saw a GCS that went
+            # silent long before the test stopped its heartbeats.
+            self._heartbeat_due()
             kind = m.get_type()
             if kind == "HEARTBEAT" and m.get_srcComponent() != 1:
                 kind = f"HEARTBEAT_{m.get_srcComponent()}"      # the plant's, routed
@@ -234,6 +246,7 @@ class MavlinkFlight:
                 self.reached.append(m.seq)
             if kind == "STATUSTEXT":
                 self.texts.append(m.text)
+                self.text_wall.append(time.monotonic())
             m = self.link.recv_match(blocking=False)
 
     @property

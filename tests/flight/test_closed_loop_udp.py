@@ -369,8 +369,10 @@ def test_ground_station_heartbeat_loss_returns(tmp_path):
     start = {"position_ned_m": [5.0, 0.0, -5.0], "airborne": True}
     timeout = 3.0
     if MAVLINK:
-        # real time: the ground station's heartbeats and the face's loss detection are
-        # wall-clock things; at 1x both clocks agree
+        # Real time at 1x.  Heartbeats leave on the wall clock (5 Hz).  COM_DL_LOSS_T runs
+        # on two clocks (autopilot/gcs/heartbeat.py): the face's wall-clock monitor and the
+        # commander's on the plant's clock; the loss is declared when either expires.  A
+        # busy machine runs the plant slower than 1x, so then the wall clock fires first.
         with MavlinkFlight(tmp_path, 37, initial_state=start, speed=1.0) as m:
             m.link.mav.param_set_send(1 + m.instance, 1, b"COM_DL_LOSS_T", timeout,
                                       mavlink.MAV_PARAM_TYPE_REAL32)
@@ -381,6 +383,19 @@ def test_ground_station_heartbeat_loss_returns(tmp_path):
         ctl = m.control()
         t_ret = first_time(ctl["t_s"], (ctl["t_s"] > t_stop) & (ctl["mode"] == LQR_AUTOMATIC))
         assert any("ground station" in s for s in m.texts)
+        # Not before the time-out on one of the clocks.  Sim: the vehicle heard the last
+        # heartbeat no earlier than the sim time this GCS knew when it sent it (that view
+        # lags, never leads).  Wall: it heard it after it left, and the announcement of the
+        # loss arrives after the loss.
+        k_hb = max(k for k, s in enumerate(m.heartbeat_sim_s) if s <= t_stop)
+        wall_lost = next(w for w, s in zip(m.text_wall, m.texts) if "ground station" in s)
+        wall_after = wall_lost - m.heartbeat_wall[k_hb]
+        assert (t_ret is not None and t_ret > m.heartbeat_sim_s[k_hb] + timeout
+                or wall_after > timeout), (t_ret, m.heartbeat_sim_s[k_hb], wall_after)
+        # ... and by the wall time-out at the latest: + the face's slow tick (0.1 s) and
+        # this process's lag in reading the announcement (≤ 1 s on a loaded machine)
+        assert wall_after <= timeout + 1.0, wall_after
+        lower = -math.inf                    # (the sim-time bound below is for in-process)
     else:
         f = UdpFlight(tmp_path, initial_state=start, start_airborne=True)
         f.cmd.set_param_override("COM_DL_LOSS_T", timeout)
@@ -392,7 +407,10 @@ def test_ground_station_heartbeat_loss_returns(tmp_path):
 
         a = f.run(t_stop + timeout + 2.0, script)
         t_ret = first_time(a["t"], a["mode"] == "return")
-    assert t_ret is not None and t_stop + timeout - 0.3 < t_ret <= t_stop + timeout + 1.0
+        lower = t_stop + timeout - 0.3      # in-process: seen on every tick until t_stop
+    # Up to 1 s after COM_DL_LOSS_T on the plant's clock: the face's slow tick (0.1 s) and,
+    # over MAVLink, this process's lag in reading sim time (its t_stop is late, not early)
+    assert t_ret is not None and lower < t_ret <= t_stop + timeout + 1.0, (t_ret, lower, t_stop)
     print(f"\nGCS loss: return {t_ret - t_stop:.3f} s after the last heartbeat (timeout "
           f"{timeout:g} s)")
 

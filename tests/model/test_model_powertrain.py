@@ -31,6 +31,8 @@ def test_no_load_speed(model, printed):
     c = model.c
     omega_0 = brentq(lambda om: motor(c, V_FULL, om, V_FULL)[0], 100.0, 3000.0, xtol=1e-12)
     printed(omega_0, "1438.5")
+    # brentq stops within xtol + 4 ε |Ω| = 1e−12 + 1.3e−12 rad/s: 1.6e−15 relative; rel 1e−12
+    # is ×600 that and 7e10 below leaving i0 out (i0 R_m/V = 7 %)
     assert omega_0 == pytest.approx(c.K_V * (V_FULL - c.i0 * c.R_m), rel=1e-12)
 
 
@@ -51,6 +53,8 @@ def test_motor_step_response(model, loads, omega_h, u_h, printed):
         t += dt
         assert t < 1.0
     t63 = t - dt + dt * (target - previous) / (omega - previous)
+    # docs/model.md §7.14's own acceptance band, 120 ± 2 ms (the model's τ, not numerics):
+    # Euler at dt = 1e−4 s ≪ τ moves t63 by ~ dt/2 = 0.05 ms, 40× inside it
     assert abs(t63 - 0.120) <= 0.002
     printed(t63 * 1e3, "119.9")
 
@@ -116,7 +120,9 @@ def test_maximum_thrust_with_sag(model, loads, omega_h, printed):
         omega = _steady_speed(model, loads, v_bus, v_bus, omega_h, 3000.0)
         _, i, v_m = motor(c, v_bus, omega, v_bus)
         p_bat = 4.0 * v_m * i / c.eta_esc
-    assert abs(bus_voltage(c, 1.0, p_bat) - v_bus) < 1e-9        # converged
+    # converged: 1e−9 V is 2e−7 of the 0.005 V that §6's "11.16" resolves, and 1e5 above
+    # the round-off of V_oc ± √(V_oc² − 4 R p) (≈ ε V_oc² / √disc ≈ 1e−14 V)
+    assert abs(bus_voltage(c, 1.0, p_bat) - v_bus) < 1e-9
     printed(v_bus, "11.16")
     printed(4.0 * loads(c, -1.0, omega).thrust / (c.mass * c.g), "3.93")
     printed(p_bat / v_bus, "80")
@@ -128,6 +134,8 @@ def test_open_circuit_voltage_table(model, printed):
     """§5: V_oc = 3 × the linear interpolation of the cell table; 11.34 V at SoC = 0.35."""
     c = model.c
     printed(open_circuit_voltage(c, 0.35), "11.34")
+    # at table points and beyond it the interpolation is 3 × an entry: one rounding,
+    # ≤ ε × 12.6 V = 2.8e−15 V; 1e−12 V is ×350
     assert open_circuit_voltage(c, 1.0) == pytest.approx(3 * 4.20, abs=1e-12)
     assert open_circuit_voltage(c, 0.0) == pytest.approx(3 * 3.27, abs=1e-12)
     assert open_circuit_voltage(c, 0.05) == pytest.approx(3 * 3.61, abs=1e-12)
@@ -178,6 +186,8 @@ def test_esc_current_clamp(model, omega_h, printed):
     printed(v_m, "10.9399")
     printed(v_m * i, "328.20")
     printed(g_m, "0.24708")
+    # i == 30 exactly (above): 12.6 × 30 is 378 up to one rounding (6e−14); 0.05 W is the
+    # precision §7.16 quotes, and v_m i = 328.2 W is 50 W away
     assert abs(V_FULL * i - 378.0) < 0.05 and v_m * i < V_FULL * i    # not u·i
 
 
@@ -207,4 +217,5 @@ def test_voltage_clamp_and_friction_fade(model, printed):
     printed(g0, "0.1603")                                     # §7.5: 5 V/(R_m K_Q), no i0
     g5 = motor(c, 5.0, 5.0, V_FULL)[0]
     i5 = (5.0 - 5.0 / c.K_V) / c.R_m
+    # the same 5 operations in the kernel's order: ≤ 5 ε = 1.1e−15 relative, ×9
     assert g5 == pytest.approx((i5 - 0.5 * c.i0) / c.K_Q, rel=1e-14)

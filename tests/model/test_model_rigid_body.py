@@ -94,6 +94,10 @@ def test_free_body_conserves_energy_and_momentum(model, inertia, env):
         drift_e = max(drift_e, abs(_energy(c, x, inertia) - e0) / abs(e0))
         drift_h = max(drift_h, np.linalg.norm(_momentum_ned(c, x, inertia) - h0)
                       / np.linalg.norm(h0))
+    # RK4 truncation: relative (h ω)⁴ ω T with ω ≤ 2.3 rad/s (body rates and the gyroscopic
+    # I_w Ω/J = 1.4 rad/s), h = 1e−4 s, T = 2 s: 1e−14.  Round-off grows by ≤ ε per step:
+    # 2e4 steps × ε = 4.4e−12.  1e−9 is ×200 that sum; the paper's spin equation (one
+    # dropped s_j ω̇_z term) drifts H by 2.4e−2 (test below)
     assert drift_e < 1e-9
     assert drift_h < 1e-9
     # The body really tumbled and fell: the invariants were exercised.
@@ -115,6 +119,7 @@ def test_internal_motor_torque_conserves_angular_momentum(model, inertia, env):
     c, x0, u = _check3_setup(model)
     h0 = _momentum_ned(c, x0, inertia)
     x = dyn.run_open_loop(x0.copy(), u, c, env, model.warm, model.aux, 1e-4, 5000)
+    # as §7.2: 5e3 RK4 steps × ε round-off (1.1e−12) plus (h ω)⁴ truncation; ×900 margin
     assert np.linalg.norm(_momentum_ned(c, x, inertia) - h0) / np.linalg.norm(h0) < 1e-9
     assert x[dyn.X_OMEGA] > 600.0              # rotor 1 did spin up (internal torque acted)
     assert abs(x[dyn.X_W + 2] - 0.1) > 0.5     # and the body reacted in yaw
@@ -162,6 +167,8 @@ def test_gyroscopic_torque(model, env, omega_h, printed, rotor, rate, axis):
     wdot = xdot[W]
     printed(wdot[axis], "1.238")
     others = [k for k in range(3) if k != axis]
+    # exact zeros times the rates, and (J_xx − J_yy) = 0 products: round-off of terms
+    # ≤ J ω² / J = 1 rad/s², i.e. a few ε (≤ 1e−15); a cross-axis leak is ≥ 1e−3
     assert np.all(np.abs(wdot[others]) < 1e-15)
     assert np.all(xdot[OMEGA] == 0.0)
 
@@ -210,6 +217,7 @@ def test_moment_sign_table_plus(model, hover, env, printed, rotor, axis, sign):
     """
     m = _moments_after_speedup(model, hover, env, rotor)
     printed(sign * m[axis], "0.041")
+    # the other axis sees exact 0 × arm: at most ε × 0.041 N m from the ±l sums
     assert abs(m[1 - axis]) < 1e-15
 
 
@@ -225,10 +233,13 @@ def test_moment_signs_x_layout(model, hover, env, rotor, signs):
     vehicle_x = dataclasses.replace(base, model=dataclasses.replace(base.model,
                                                                     configuration="x"))
     model_x = Model(vehicle_x)
+    # both bisect Ω to 1e−13 relative (sitl/model/model.py _hover_rotor): ×10 margin
     assert model_x.trim_hover().omega_rad_s[0] == pytest.approx(hover.omega_rad_s[0], rel=1e-12)
     m_x = _moments_after_speedup(model_x, hover, env, rotor)
     m_plus = abs(_moments_after_speedup(model, hover, env, 1)[1])
     assert np.sign(m_x[0]) == signs[0] and np.sign(m_x[1]) == signs[1]
+    # cos/sin 45° of the hub positions carry ~ε; the hover trims differ by ≤ 1e−12 relative,
+    # which changes the +10 rad/s moment by ≤ 2e−12 relative (T ∝ Ω²); rtol 1e−9 is ×500
     assert np.allclose(np.abs(m_x[0:2]), m_plus * math.sqrt(0.5), rtol=1e-9)
 
 
@@ -251,6 +262,8 @@ def test_yaw_at_steady_state(model, hover, env, printed, rotor):
     u = hover.voltage_V.copy()
     u[rotor - 1] = model.motor_voltage_for(x[dyn.X_OMEGA + rotor - 1], q_j)[0]
     xdot = model.derivative(x, u, env)
+    # G_m = Q: u from motor_voltage_for and back, round-off 16 ε × u/(R_m K_Q I_w) ≈ 1e−11
+    # (conftest.py trim_residual_bound); 1e−9 is ×100, and 1e−3 V of u error gives 0.5
     assert abs(xdot[dyn.X_OMEGA + rotor - 1] + s * xdot[dyn.X_W + 2]) < 1e-9   # G_m = Q
     net_yaw = xdot[dyn.X_W + 2] * (c.Jzz - 4.0 * c.I_w)
     printed(-s * net_yaw, "0.0022")

@@ -37,6 +37,7 @@ def test_raw_eq20_polynomial_is_not_used(printed):
     printed(vrs_polynomial(-2.0), "1.176")
     printed(VRS_LINEAR, "0.022609")
     for z in (-0.5, -1.0, -1.5):
+        # Horner against powers: terms ≤ 3.3 summed, ~8 roundings: ≤ 8 ε × 10 = 2e−14; ×50
         assert vrs_polynomial(z) == pytest.approx(_raw_eq20(z), abs=1e-12)
         expected = _raw_eq20(z) / KAPPA + 0.5 * z * (_raw_eq20(-2.0) / KAPPA - 1.0)
         assert w_axial(z) == pytest.approx(expected, abs=1e-12)
@@ -54,6 +55,7 @@ def test_axial_w_table(printed, z, w):
 def test_axial_branches_are_momentum_theory():
     """§3.2: climb w = −z/2 + √(z²/4+1), windmill brake w = −z/2 − √(z²/4−1)."""
     for z in (0.3, 1.0, 4.0):
+        # the same 4 operations (≤ 4 ε = 9e−16); the residual is a product of size 1: ~5 ε
         assert w_axial(z) == pytest.approx(-z / 2 + math.sqrt(z * z / 4 + 1), rel=1e-15)
         assert _glauert_residual(w_axial(z), 0.0, z) == pytest.approx(0.0, abs=1e-14)
     for z in (-2.2, -3.0, -6.0):
@@ -64,6 +66,8 @@ def test_axial_branches_are_momentum_theory():
 def test_axial_curve_is_continuous_at_0_and_minus_2(printed):
     """§7.8: w_ax(0±) = 1 and w_ax(−2±) = 1, |jump| < 1e−6; the slopes differ (C0 only)."""
     eps = 1e-14
+    # a continuous curve moves by slope × 1e−14 at 0, and by √(z²/4 − 1) ≈ √eps = 1e−7 at
+    # the windmill branch's square-root point −2: 1e−6 is ×10 that; a jump is ≥ 0.15
     assert abs(w_axial(eps) - 1.0) < 1e-6 and abs(w_axial(-eps) - 1.0) < 1e-6
     assert abs(w_axial(-2.0 + eps) - 1.0) < 1e-6 and abs(w_axial(-2.0 - eps) - 1.0) < 1e-6
     h = 1e-6
@@ -103,10 +107,12 @@ def test_blend_is_continuous_over_the_plane():
     """
     coarse, fine = _max_neighbour_jump(0.02), _max_neighbour_jump(0.005)
     assert fine < 0.6 * coarse
-    assert fine < 0.08                          # √0.005 ≈ 0.07 at the square-root point
+    assert fine < 0.08                          # √0.005 ≈ 0.07 at the square-root point, ×1.1
     for x in (0.05, 0.2, 0.6, 1.5):             # across the blend's edges x/|z| = s_a and 1
         z_edges = (-x / BLEND_SA, -x)
         for z in z_edges:
+            # continuous: |∂w/∂z| (≤ ~3/|z|) × 2e−12 |z| ≤ 6e−12, ×150; a jump at an edge is
+            # |w_ax − w_G| ~ 1e−2
             assert abs(w_induced(x, z * (1 + 1e-12)) - w_induced(x, z * (1 - 1e-12))) < 1e-9
 
 
@@ -114,6 +120,8 @@ def test_glauert_solver_converges_where_a_first_bracket_failed():
     """§3.6 step 5 pitfall: x → 0 with z = −1e−23 once gave a 35 % thrust error."""
     for x, z in ((1e-30, -1e-23), (1e-12, -1e-23), (1e-8, 0.0), (50.0, -0.1), (0.2, -5.0)):
         w = w_glauert(x, z)
+        # the solver stops at |g| < 1e−15 or a bracket < 1e−15 wide (sitl/model/rotor.py
+        # w_glauert): |g| ≤ g'(w) × 1e−15 with g' = 2w(x² + s²) + 2w²s ≤ 1e2 here (x = 50)
         assert abs(_glauert_residual(w, x, z)) < 1e-12
     assert w_glauert(1e-30, -1e-23) == pytest.approx(1.0, abs=1e-12)
 
@@ -356,9 +364,15 @@ def test_bet_closed_forms_match_numerical_integration(model, loads, omega_h, bet
     out = loads(model.c, -1.0, omega_h, (6.0, 0.0, -v_climb))
     printed(out.thrust, "2.402399")
     printed(-out.h_force_b[0], "0.093482")
-    assert abs(out.thrust - t_num) < 1e-6 * t_num
-    assert abs(-out.h_force_b[0] - h_num) < 1e-6 * h_num
-    assert abs(out.h_force_b[1]) < 1e-15
+    # Quadrature error of _numerical_bet: the azimuth midpoint rule is exact for these trig
+    # polynomials; in radius it errs by (h²/24)[f'(R) − f'(0)] (Euler–Maclaurin), relative
+    # 1/(4 n_r²) for an r² integrand and 1/(2 n_r²) for r³: ≤ 3.1e−6 at n_r = 400.  Those
+    # parts partly cancel in T and H (the closed forms agree to ~1e−7); the bound is the
+    # worst case 1/(2 n_r²) ×2.  A wrong closed-form term (e.g. the μ² one) is ≥ 1e−2.
+    quad_rel = 2.0 / (2.0 * 400 ** 2)
+    assert abs(out.thrust - t_num) < quad_rel * t_num
+    assert abs(-out.h_force_b[0] - h_num) < quad_rel * h_num
+    assert abs(out.h_force_b[1]) < 1e-15       # V_ip along x: the lateral part is ε-sized
 
 
 def test_energy_torque_reduces_to_bet_shaft_power(model, loads, omega_h, bet_point, printed):
@@ -370,6 +384,8 @@ def test_energy_torque_reduces_to_bet_shaft_power(model, loads, omega_h, bet_poi
     c_bet = model.c._replace(kappa=1.0, k_mu=3.0)
     out = loads(c_bet, -1.0, omega_h, (6.0, 0.0, -v_climb))
     p_model = out.torque * omega_h
+    # the quadrature's relative 1/(2 n_r²) = 3.1e−6 (above) of P ≈ 16 W: 5e−5 W; the
+    # double count it guards against is 0.56 W
     assert abs(p_model - p_num) < 5e-5
     h_work = out.h_force_b[0] * 6.0                       # H·v_ip < 0
     printed(-h_work, "0.5609")
