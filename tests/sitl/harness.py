@@ -471,6 +471,12 @@ class LossyProxy:
         self.client = None
         self.passed = {"up": 0, "down": 0}
         self.dropped = {"up": 0, "down": 0}
+        # drops on the lockstep's critical path: a frame (HIL_SENSOR) or an answer
+        # (HIL_ACTUATOR_CONTROLS) whose very bytes had not got through before.  A resend is
+        # byte-identical to its original, so dropping a copy of one that already passed
+        # (a resend the wall clock fired on a busy machine) costs nothing.
+        self.critical_dropped = {"up": 0, "down": 0}
+        self._passed_critical = set()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
 
@@ -488,10 +494,24 @@ class LossyProxy:
         self.front.close()
         self.back.close()
 
+    @staticmethod
+    def _msgids(data: bytes):
+        pos = 0
+        while pos + 10 <= len(data) and data[pos] == 0xFD:
+            yield data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16
+            pos += 12 + data[pos + 1] + (13 if data[pos + 2] & 1 else 0)
+
     def _forward(self, direction: str, rng: random.Random, data: bytes, sock, addr) -> None:
+        critical_id = (mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS if direction == "up"
+                       else mavlink.MAVLINK_MSG_ID_HIL_SENSOR)
+        critical = critical_id in self._msgids(data)
         if rng.random() < self.loss:
             self.dropped[direction] += 1
+            if critical and data not in self._passed_critical:
+                self.critical_dropped[direction] += 1
             return
+        if critical:
+            self._passed_critical.add(data)
         self.passed[direction] += 1
         try:
             sock.sendto(data, addr)

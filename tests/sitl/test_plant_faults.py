@@ -226,9 +226,13 @@ def test_lossy_link_lockstep_recovers_every_frame(tmp_path, u_hover, reference_r
     t_us = np.round(log["t_s"] * 1e6).astype(np.int64)
     assert np.all(np.diff(t_us) == 20_000) and t_us[0] == 0      # no row lost or repeated
     assert plant.truth_bytes() == reference_run["bytes"]
-    # Each datagram lost on the critical path (a frame, or its answer) costs one resend.
+    # Each datagram lost on the critical path (a frame, or its answer) costs one resend:
+    # the plant waits for every frame it sent (none is sent at --duration).  Drops of copies
+    # already delivered (spurious resends on a busy machine) and of heartbeats cost none.
     assert resends and resends[0] > 0
-    assert counters["resent"] >= proxy.dropped["up"] + proxy.dropped["down"] - 5
+    critical = proxy.critical_dropped["up"] + proxy.critical_dropped["down"]
+    assert critical > 0.5 * 0.1 * len(r.frames)                  # ~10 % of each way is real loss
+    assert counters["resent"] >= critical, (counters, proxy.critical_dropped, proxy.dropped)
 
 
 def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path, u_hover,
