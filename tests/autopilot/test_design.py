@@ -52,13 +52,16 @@ def hover_lin(model):
 
 # docs/model.md §7 item 15 (hover, E123 states, NED, central differences of §8),
 # plus the yaw entries of §1 / §7 item 6.
+# The tolerance is half a unit of the last digit docs/model.md prints (as printed() in
+# tests/model/conftest.py): the value must round to the quoted figure.  ∂v̇/∂angle is g
+# exactly up to the central difference's O(h²) = 1e−12, held to 1e−4 of 9.81.
 SPOT_A = [  # (row = d/dt of, column = w.r.t., value, abs tolerance)
     ("v_x", "pitch_r", -9.81, 1e-4),
     ("v_y", "roll_r", +9.81, 1e-4),
-    ("v_z", "Omega_1", -0.01358, 5e-5),
-    ("v_z", "Omega_3", -0.01358, 5e-5),
-    ("w_y", "Omega_1", +0.2329, 5e-4),
-    ("w_x", "Omega_2", -0.2329, 5e-4),
+    ("v_z", "Omega_1", -0.01358, 5e-6),
+    ("v_z", "Omega_3", -0.01358, 5e-6),
+    ("w_y", "Omega_1", +0.2329, 5e-5),
+    ("w_x", "Omega_2", -0.2329, 5e-5),
     ("Omega_1", "Omega_1", -8.30, 5e-3),
     ("Omega_4", "Omega_4", -8.30, 5e-3),
     ("w_x", "w_x", -2.33, 5e-3),
@@ -66,36 +69,48 @@ SPOT_A = [  # (row = d/dt of, column = w.r.t., value, abs tolerance)
     ("v_x", "v_x", -0.150, 5e-4),
     ("w_y", "v_x", +0.777, 5e-4),          # flapping speed stability
     ("v_z", "v_z", -0.490, 5e-4),          # heave damping
-    ("w_z", "Omega_1", -0.00937, 5e-5),    # §1: back-EMF, rotors 1, 3
-    ("w_z", "Omega_2", +0.00937, 5e-5),
+    ("w_z", "Omega_1", -0.00937, 5e-6),    # §1: back-EMF, rotors 1, 3
+    ("w_z", "Omega_2", +0.00937, 5e-6),
 ]
 
 
 @pytest.mark.parametrize("row,col,value,tol", SPOT_A)
 def test_hover_A_spot_values(hover_lin, row, col, value, tol):
-    assert hover_lin.A[IDX[row], IDX[col]] == pytest.approx(value, abs=tol)
+    assert hover_lin.A[IDX[row], IDX[col]] == pytest.approx(value, abs=tol * (1 + 1e-9))
 
 
 def test_hover_B_spot_values(hover_lin):
     B = hover_lin.B
     for j in range(4):
-        assert B[IDX[f"Omega_{j + 1}"], j] == pytest.approx(535.3, abs=0.1)   # §7.15
+        assert B[IDX[f"Omega_{j + 1}"], j] == pytest.approx(535.3, abs=0.05)  # §7.15, ½ unit
         # §1: the reaction torque acts directly, +1.077 rad/s²/V for rotors 1, 3
-        assert B[IDX["w_z"], j] == pytest.approx(1.077 * (1 if j in (0, 2) else -1), abs=2e-3)
+        assert B[IDX["w_z"], j] == pytest.approx(1.077 * (1 if j in (0, 2) else -1), abs=5e-4)
     # the input reaches only the rotor and yaw rows (the thrust needs Ω to change)
-    # (zero up to the difference-quotient noise of the converged rotor solves)
+    # (zero up to the difference-quotient noise of the converged rotor solves: the thrust
+    # solve stops at |φ| < 1e−12 T0 (sitl/model/rotor.py), T0 ≈ 5 N, so four rotors' forces
+    # carry ≤ 2e−11 N of noise; over the central difference 2h = 2e−6 × 4.46 V that is
+    # ≤ 2.2e−6 per V.  atol 1e−5 is ×4.5 that; a thrust that answered u directly would be
+    # ~ ∂T/∂Ω × ∂Ω̇/∂u × 1 s ≫ 1)
     np.testing.assert_allclose(B[[IDX[n] for n in ("v_x", "v_y", "v_z", "w_x", "w_y")]], 0.0,
-                               atol=1e-8)
+                               atol=1e-5)
 
 
 def test_hover_A_kinematics_and_trim(hover_lin):
     A = hover_lin.A
-    # Eq. (3) at zero angles: angle rates = w; ṗ = v
+    # Eq. (3) at zero angles: angle rates = w; ṗ = v.  Pure kinematics, no rotor solve: a
+    # central difference of a linear map is exact up to round-off ε |f| / h = 2.2e−10 at
+    # h = 1e−6 (linearize's REL_STEP); ×4.5
     np.testing.assert_allclose(A[0:3, 3:6], np.eye(3), atol=1e-9)
     np.testing.assert_allclose(A[10:13, 13:16], np.eye(3), atol=1e-9)
-    # position does not enter the dynamics (constant ρ, no ground in the design env)
+    # position does not enter the dynamics (constant ρ, no ground in the design env): both
+    # evaluations see identical inputs, and the warm-started rotor solves return their start
+    # (|φ| < tol, sitl/model/rotor.py), so the columns are 0 exactly; 1e−12 admits one ulp
     np.testing.assert_allclose(A[:, 10:13], 0.0, atol=1e-12)
-    assert hover_lin.residual < 1e-12                # §7 item 1
+    # §7 item 1: the round-off floor of ẋ at a trim, 16 ε × the largest term of Ω̇,
+    # u/(R_m K_Q I_w) (the derivation is in tests/model/conftest.py): ≈ 8.5e−12
+    c = Model().c
+    floor = 16 * np.finfo(float).eps * np.max(hover_lin.u0) / (c.R_m * c.K_Q * c.I_w)
+    assert hover_lin.residual < floor
 
 
 def test_state_maps_round_trip():
@@ -124,6 +139,8 @@ def test_control_lqr_equals_riccati_solution(hover_lin, mode):
     K, S, _ = lqr_gain(A, B, Q, R)
     S_ref = scipy.linalg.solve_continuous_are(A, B, Q, R)
     K_ref = np.linalg.solve(R, B.T @ S_ref)
+    # Both solvers are Schur-based and backward stable: they agree to ≈ κ_CARE ε.  1e−7 is
+    # 4.5e8 ε, room for κ up to ~1e8; a wrong Q, R or B moves S and K at O(1) relative
     np.testing.assert_allclose(S, S_ref, rtol=1e-7, atol=1e-7 * np.abs(S_ref).max())
     np.testing.assert_allclose(K, K_ref, rtol=1e-7, atol=1e-7 * np.abs(K_ref).max())
     assert K.shape == (4, layout(mode).n)
@@ -137,9 +154,16 @@ def test_continuous_design_holds_at_the_250_hz_loop(schedule):
         d = control.c2d(control.ss(A, B, np.eye(len(A)), 0), 1 / 250, "zoh")
         z = np.linalg.eigvals(d.A - d.B @ schedule.K[mode][0, 1])
         s = np.log(z.astype(complex)) * 250
-        assert np.max(np.abs(z)) < 0.997
-        assert np.min(-s.real / np.abs(s)) > 0.745            # 0.756 measured (0.751 continuous)
-        assert np.max(np.abs(s)) < 19.5                         # 18.97 measured (18.4 continuous)
+        # A zero-order hold at T = 4 ms is about a delay of T/2: at the fastest pole,
+        # ω T/2 = 18.4 × 0.002 = 0.037 rad of phase, which moves poles by ≲ 3.7 % of |s| and
+        # the damping by ≲ 0.037 (continuous: ζ_min 0.751, |s| 1.02 … 18.4, test below).
+        # Bounds: that shift ×2, and the slowest pole keeps at least half its decay rate
+        # (|z| < exp(−½ ζ |s| T) with ζ |s| = 0.751 × 1.02).  (Measured: |z| 0.99697,
+        # ζ 0.756, |s| 18.97.)  A loop that the hold destabilised has |z| ≥ 1.
+        shift = 2 * 18.4 * (1 / 250) / 2
+        assert np.max(np.abs(z)) < math.exp(-0.5 * 0.751 * 1.02 / 250)
+        assert np.min(-s.real / np.abs(s)) > 0.751 - shift
+        assert np.max(np.abs(s)) < 18.4 * (1 + shift)
 
 
 def test_hover_closed_loop_and_gain_structure(schedule):
@@ -147,6 +171,8 @@ def test_hover_closed_loop_and_gain_structure(schedule):
     i, j = 0, 1                                      # V = 0, Vz = 0
     assert (schedule.speeds[i], schedule.climbs[j]) == (0.0, 0.0)
     poles = schedule.poles["hover"][i, j]
+    # figures as docs/model.md §8 prints them, to within one unit of the last digit; K's
+    # structural zero and mirror hold to the Riccati solve's κ ε (≤ 1e−7 relative, above)
     assert np.min(np.abs(poles)) == pytest.approx(1.02, abs=0.01)
     assert poles[np.argmin(np.abs(poles))].real == pytest.approx(-1.02, abs=0.01)
     assert np.max(np.abs(poles)) == pytest.approx(18.4, abs=0.05)
@@ -197,6 +223,8 @@ def test_every_working_point_is_stable_and_damped(schedule):
         i, j = 3, 2
         A, B = mode_system(schedule.A[i, j], schedule.B[i, j], mode)
         ev = np.linalg.eigvals(A - B @ schedule.K[mode][i, j])
+        # the same eigenproblem solved again: they differ by ε ‖A − BK‖ (≈ 2e−16 × 1e3) times
+        # an eigenvalue's condition number; 1e−8 admits condition numbers up to ~5e4
         np.testing.assert_allclose(np.sort_complex(ev), np.sort_complex(p[i, j]), atol=1e-8)
 
 
@@ -292,6 +320,8 @@ def test_corrupt_cache_file_is_redesigned(tmp_path, caplog):
     assert not again.from_cache
     assert "ignoring unreadable design cache" in caplog.text
     for mode in MODES:
+        # the same deterministic design recomputed: bit-identical in practice; rtol 1e−9
+        # leaves room for a BLAS that sums in another order (κ ε ≤ 1e−7 above, ÷100 typical)
         np.testing.assert_allclose(again.K[mode], first.K[mode], rtol=1e-9)
     assert design_schedule(cache_directory=tmp_path).from_cache       # repaired on disk
 
