@@ -212,12 +212,18 @@ def test_dryden_parameters_above_1000_ft_hold_the_1000_ft_values(height_m):
 @pytest.mark.parametrize("lambda_dt", [1e-9, 7.4e-6, 1e-3, 4.9e-3, 5.1e-3, 0.033, 0.3, 2.0, 40.0])
 def test_discrete_gains_preserve_the_stationary_covariance(lambda_dt):
     g = dryden_step_gains(lambda_dt)
-    assert g.a == pytest.approx(math.exp(-lambda_dt), rel=1e-15)
-    assert g.a ** 2 + g.g22 ** 2 == pytest.approx(1.0, abs=2e-16)       # first order
+    eps = np.finfo(float).eps                    # 2.2e−16
+    assert g.a == pytest.approx(math.exp(-lambda_dt), rel=1e-15)       # one exp: ≤ 4.5 ε
+    # first order: g22 = √(1 − a²) and the check's own a² + g22²: about four roundings of
+    # terms ≤ 1, so ≤ 4 ε.  (The old 2e−16 was below one ulp of 1.0: luck.)  A gain off
+    # by one part in 1e12, far below anything physical, still fails it.
+    assert g.a ** 2 + g.g22 ** 2 == pytest.approx(1.0, abs=4 * eps)
     phi = g.a * np.array([[1.0, lambda_dt], [0.0, 1.0]])
     G = np.array([[g.g11, g.g21], [0.0, g.g22]])
-    assert np.max(np.abs(phi @ P_2 @ phi.T + G @ G.T - P_2)) < 4e-16    # second order
-    assert C_2 @ P_2 @ C_2 == pytest.approx(1.0, abs=1e-15)
+    # second order: φ P φᵀ + G Gᵀ − P with entries ≤ 1 (P_2): each entry sums ≤ 6 products,
+    # ≤ 8 roundings, so ≤ 8 ε; ×2 → 16 ε = 3.6e−15 (was 4e−16, under 2 ulps: luck)
+    assert np.max(np.abs(phi @ P_2 @ phi.T + G @ G.T - P_2)) < 16 * eps
+    assert C_2 @ P_2 @ C_2 == pytest.approx(1.0, abs=1e-15)            # 3 products: ≤ 4.5 ε
 
 
 def test_discrete_noise_covariance_matches_a_50_digit_reference():
@@ -237,6 +243,8 @@ def test_discrete_noise_covariance_matches_a_50_digit_reference():
         g = dryden_step_gains(float(e))
         got = (g.g11 ** 2 + g.g21 ** 2, g.g21 * g.g22, g.g22 ** 2)
         worst = max(worst, max(float(abs(mp.mpf(a) / b - 1)) for a, b in zip(got, q)))
+    # 1e−13 = 450 ε: the cancellation-free forms lose a few ulps per operation; the naive
+    # 1 − e^(−u) loses ~ε/u relative, 1e−6 at u = 2e−10, and fails by 1e7
     assert worst < 1e-13
 
 
