@@ -112,7 +112,12 @@ def test_initial_bias_uniform_within_bound_and_nonzero():
         sample = s.imu(0.0, REST_F, ZERO, LEVEL, ZERO)
         acc_b.append(sample.accel_b - REST_F)
         gyro_b.append(sample.gyro_b)
-        np.testing.assert_allclose(s.accel_bias_b, acc_b[-1], atol=1e-12)
+        np.testing.assert_allclose(s.accel_bias_b, acc_b[-1], atol=1e-12)   # (f+b)−f: ε|f| = 2e−15
+    # n = 300 seeds per axis.  P(no |b| > 0.95 bound on an axis) = 0.95^300 = 2e−7.  The
+    # sample variance of a uniform has relative σ √((κ − 1)/n) = √(0.8/300) = 0.052 (κ = 1.8):
+    # rel 0.15 is 2.9σ.  A correlation coefficient has σ = 1/√n = 0.058: 0.2 is 3.5σ.
+    # (Seeded, so these are fixed draws; the bounds say how unlikely a false alarm is if the
+    # seeds change.)  A normal instead of a uniform bias (var b²·1 vs b²/3) fails the variance.
     for b, bound in ((np.array(acc_b), 0.05), (np.array(gyro_b), 0.003)):
         assert np.all(np.abs(b) <= bound)
         assert np.all(b != 0.0)
@@ -130,6 +135,8 @@ def test_noise_scale_multiplies_every_noise_figure():
     a1, g1, _ = run_imu(one, 200, f=f, w=w)
     a2, g2, _ = run_imu(two, 200, f=f, w=w)
     # White noise, initial bias and walk all doubled: the same draws, twice the error.
+    # Subtracting f (≤ 9.81) costs ε|f| = 2e−15 absolute, so atol 1e−12 (gyro: |w| ≤ 0.2,
+    # 1e−14); rtol 1e−9 covers the walk's sum over 200 steps (≤ 200 ε relative = 4e−14)
     np.testing.assert_allclose(a2 - f, 2.0 * (a1 - f), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(g2 - w, 2.0 * (g1 - w), rtol=1e-9, atol=1e-14)
 
@@ -138,6 +145,7 @@ def test_quantization_steps():
     s = suite(quiet=SENSOR_NAMES, alt=123.0)
     x = s.imu(0.0, (0.12345, -1.00049, -9.8106), (0.012345, -0.00016, 1.23456), LEVEL,
               (0.0, 0.0, -4.321))
+    # k × step for an integer k: one rounding, ≤ ε × 9.811 = 2e−15 from the decimal value
     np.testing.assert_allclose(x.accel_b, (0.123, -1.000, -9.811), atol=1e-12)
     np.testing.assert_allclose(x.gyro_b, (0.0123, -0.0002, 1.2346), atol=1e-12)
     for value, step in ((x.mag_b_G, 1e-4), (x.abs_pressure_hPa * 100.0, 0.01)):
@@ -150,7 +158,7 @@ def test_quantization_steps():
 def test_range_clipping():
     s = suite(quiet=("accel", "gyro"))
     x = s.imu(0.0, (200.0, -200.0, 50.0), (40.0, -40.0, 1.0), LEVEL, ZERO)
-    np.testing.assert_allclose(x.accel_b, (156.9, -156.9, 50.0), atol=1e-12)
+    np.testing.assert_allclose(x.accel_b, (156.9, -156.9, 50.0), atol=1e-12)   # clip: exact
     np.testing.assert_allclose(x.gyro_b, (34.9, -34.9, 1.0), atol=1e-12)
     # Noise is added before the clip: a saturated axis never reads beyond full scale.
     acc, _, _ = run_imu(suite(sensors(imu=NO_IMU_BIAS), seed=4), 200, f=(156.9, 0.0, -G))
