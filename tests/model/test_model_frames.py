@@ -47,7 +47,7 @@ def test_kernel_quaternion_rate_is_half_q_times_omega(model, env):
 
 
 def test_eq3_matches_quaternion_propagation(model, env):
-    """§7.7: one 1e−6 s forward step of the quaternion; Eq. 3 matches to < 1e−6 (computed 4.3e−7).
+    """§7.7: one 1e−6 s forward step of the quaternion; Eq. 3 matches to the step's truncation (computed 4.3e−7).
 
     R_ir = I, so ω_{b/i} = ω_{b/r} and R_ib = R_brᵀ.  The step uses the
     kernel's q̇ (checked against ½ q ⊗ (0, ω) above).

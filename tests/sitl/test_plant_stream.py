@@ -172,8 +172,9 @@ def test_initial_attitude_e123_reported_in_state_quaternion_and_odometry(tmp_pat
     q_indep = hamilton(hamilton(quat_axis(0, roll), quat_axis(1, pitch)), quat_axis(2, yaw))
     # ... and from the model's frames module (R_ib = R_br^T at r = NED).
     q_model = quat_from_dcm(dcm_br_from_e123(roll, pitch, yaw).T)
-    assert np.allclose(q_indep, q_model, atol=1e-12)
-    for q in (q_state, q_odom):                           # float32 on the wire
+    assert np.allclose(q_indep, q_model, atol=1e-12)     # two products of 3 rotations: ~10 ε
+    # float32 on the wire: ½ ulp of a unit quaternion component is 6e−8; 1e−6 is ×16
+    for q in (q_state, q_odom):
         assert np.allclose(q, q_indep, atol=1e-6) or np.allclose(q, -q_indep, atol=1e-6)
     assert not np.allclose(q_indep, [1, 0, 0, 0], atol=0.1)        # really rotated
     # The magnetometer sees the same attitude: m_b = R_ib^T B_ned (noise 0.005 G, 1 sigma).
@@ -184,6 +185,8 @@ def test_initial_attitude_e123_reported_in_state_quaternion_and_odometry(tmp_pat
     expected = dcm_from_quat(*q_indep).T @ b_ned
     sensor = first["HIL_SENSOR"]
     measured = np.array([sensor.xmag, sensor.ymag, sensor.zmag])
+    # one sample, σ = 0.005 G per axis: 0.025 G is 5σ (two-sided 6e−7 per axis), plus the
+    # 1e−4 G quantisation; the level reading differs by > 0.05 G (next line)
     assert np.allclose(measured, expected, atol=0.025)
     assert not np.allclose(measured, b_ned, atol=0.05)            # not the level reading
 
