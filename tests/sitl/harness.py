@@ -346,6 +346,14 @@ class Responder:
         w0 = self.schedule_origin_wall(speed)
         return {t: w - t * 1e-6 / speed - w0 for t, w in self.arrival_wall.items()}
 
+    def local_lateness_s(self, speed: float, t_us: int, window_s: float = 1.0) -> float:
+        """Like :meth:`schedule_lateness_s` for one frame, against the schedule of the
+        frames of the ``window_s`` simulated seconds before it: a plant that re-anchored
+        its schedule earlier is not counted late for it."""
+        offsets = [w - t * 1e-6 / speed for t, w in self.arrival_wall.items()
+                   if t_us - window_s * 1e6 <= t <= t_us]
+        return self.arrival_wall[t_us] - t_us * 1e-6 / speed - min(offsets)
+
     def run_to_exit(self, plant: PlantProcess, wall_timeout: float = 120.0) -> None:
         """Answer frames until the plant process exits (``--duration``)."""
         self.run(float("inf"), wall_timeout, plant)

@@ -177,7 +177,11 @@ def test_bad_frames_and_rejected_commands_are_counted_exactly(tmp_path):
             stranger.close()
     assert bad == 5 + 4 + 3                 # one count per bad frame, unknown ids included
     assert dropped == 2
-    assert exit_counters(plant) == {"frames": 25, "bad": 12, "rejected": 2, "resent": 0}
+    # Resends are a wall-clock matter (an answer later than --resend-timeout, e.g. while
+    # this test talks to the plant, or on a busy machine); over loopback each one arrives,
+    # so the count must equal the copies the responder saw, 0 on an idle machine.
+    resent = len(r.received) - len(r.frames)
+    assert exit_counters(plant) == {"frames": 25, "bad": 12, "rejected": 2, "resent": resent}
 
 
 def test_commands_outside_0_1_are_clamped(tmp_path, u_hover):
@@ -289,11 +293,14 @@ def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path
     # The ESCs held the last command for the timeout, 0.25 s wall = 1 s simulated at 4x,
     # counted from the last answer's arrival (late[t_last] behind), less whatever the plant
     # itself fell behind its schedule meanwhile (at most the lateness of the frames then).
+    # (Lateness against the schedule of the second before: the plant re-anchors when it is
+    # more than 0.5 s behind, and a re-anchored schedule is not lateness.)
     t_cut_us = min(f for f in r.frames if f >= round(t_cut * 1e6))
-    behind = max(late[f] for f in r.frames if t_last_us <= f <= t_cut_us)
+    behind = max(r.local_lateness_s(speed, f) for f in r.frames if t_last_us <= f <= t_cut_us)
+    late_last = r.local_lateness_s(speed, t_last_us)
     held = t_cut - t_last
     assert (speed * (timeout_s - behind) < held
-            <= speed * (late[t_last_us] + timeout_s) + slack_s), (held, behind, late[t_last_us])
+            <= speed * (late_last + timeout_s) + slack_s), (held, behind, late_last)
     # paced: never faster than 4x the wall clock.  run(1.2) returned on frame r.pending,
     # which reached us late[r.pending] behind the schedule; the plant then still had
     # T − t_pending to run, which takes at least that / speed of wall time.
