@@ -39,7 +39,9 @@ def test_forward_flight_flapping_direction(model, loads, omega_h, u_h, env, prin
     x = make_state(v_ned=(5.0, 0.0, 0.0), omega=np.full(4, omega_h))
     (m_x, m_y), xdot = _total_moment(model, x, np.full(4, u_h), env)
     printed(m_y, "0.070")
-    assert abs(m_x) < 1e-12                            # lateral flapping cancels in pairs
+    # lateral flapping cancels in pairs: four terms of ~k_β × 0.5° ≈ 1e−2 N m summed, exact
+    # up to ~4 ε × 1e−2 = 1e−17; 1e−12 is far above that and 1e10 below one rotor's term
+    assert abs(m_x) < 1e-12
     printed(xdot[dyn.X_V] * c.mass, "-1.27")           # §4.4: rotor + body drag F_x
 
 
@@ -77,7 +79,7 @@ def test_flapping_constants(model, printed):
     printed(c.gamma, "3.53")
     printed(c.nu2, "1.079")
     printed(c.delta_e, "0.198")
-    assert c.rate_flap == pytest.approx(16.0 / (c.gamma * 0.95 ** 2), rel=1e-15)
+    assert c.rate_flap == pytest.approx(16.0 / (c.gamma * 0.95 ** 2), rel=1e-15)   # 3 ops: ≤ 4.5 ε
 
 
 # --- §7.12, §4.3: against the 3-D blade simulation -----------------------------------------
@@ -125,6 +127,8 @@ def test_rate_flapping_matches_blade_simulation(c_hinge0, loads, printed, case):
     tilt = loads(c_hinge0, s, OMEGA_SIM, w_b=w_b).tilt
     for k in range(2):
         printed(tilt[k], FORMULA[case][k])
+        # docs/model.md §7.12's acceptance against the blade simulation (a physics bound:
+        # the closed form's e/R and μ truncation), not numerics
         assert abs(tilt[k] - SIMULATED[case][k]) <= 0.003 * abs(SIMULATED[case][k])
 
 
@@ -144,6 +148,7 @@ def test_forward_flapping_matches_blade_simulation(c_hinge0, loads, printed, s):
     assert out.thrust == 0.0 and out.v_i == 0.0
     printed(out.tilt[0], "-0.04831")
     printed(-s * out.tilt[1], "0.00817")             # toward the advancing side −s (k3 × ê_w)
+    # §7.12's stated bands, 0.3 % (a1s) and 2.2 % (b1s, the uniform-inflow formula)
     assert abs(out.tilt[0] + 0.04833) <= 0.003 * 0.04833
     assert abs(-s * out.tilt[1] - 0.00835) <= 0.022 * 0.00835 * (1 + 1e-3)
     # coning β0 of §4.2(b), as the formula's b1s/(4/3 μ) (1 + μ²/2)
@@ -159,6 +164,8 @@ def test_hinge_offset_phase_advance(model, loads, omega_h):
         t0 = loads(c._replace(delta_e=0.0), *args, w_b=(0.0, 0.5, 0.0)).tilt
         t = loads(c, *args, w_b=(0.0, 0.5, 0.0)).tilt
         k3_cross_t0 = np.array([-t0[1], t0[0]])
+        # the same rotation written out: a few ε relative (rtol 1e−12 is ×1e3 for the inner
+        # solves' warm starts); atol 1e−15 ≈ 4 ε × |t| for a component that is ~0
         assert np.allclose(t, t0 - s * c.delta_e * k3_cross_t0, rtol=1e-12, atol=1e-15)
         # Paper-literal option: the difference to the default is the direct b term
         # alone, which is lateral (along ê_adv = ±y) in flight along x.
@@ -166,5 +173,8 @@ def test_hinge_offset_phase_advance(model, loads, omega_h):
         direct = loads(c, *args).tilt
         b_term = loads(c._replace(delta_e=0.0), *args).tilt - loads(
             c._replace(delta_e=0.0, lateral_flapping=False), *args).tilt
+        # b_term is a difference of two tilts ≈ 1e−2: its x part is round-off, ≤ 2 ε × 1e−2;
+        # the two differences cancel the same large parts, so they agree to ε |t| / |b| ≈ 1e−13
+        # relative: rtol 1e−9 leaves ×1e4 for the inner solves' warm starts
         assert abs(b_term[0]) < 1e-15 and np.sign(b_term[1]) == -s
         assert np.allclose(direct - literal, b_term, rtol=1e-9, atol=1e-15)
