@@ -395,7 +395,9 @@ def test_ground_station_heartbeat_loss_returns(tmp_path):
         # ... and by the wall time-out at the latest: + the face's slow tick (0.1 s) and
         # this process's lag in reading the announcement (≤ 1 s on a loaded machine)
         assert wall_after <= timeout + 1.0, wall_after
-        lower = -math.inf                    # (the sim-time bound below is for in-process)
+        # (no bound on the plant's clock: paced lockstep catches up after a stall, so
+        # simulated time can outrun the wall clock for a while)
+        return
     else:
         f = UdpFlight(tmp_path, initial_state=start, start_airborne=True)
         f.cmd.set_param_override("COM_DL_LOSS_T", timeout)
@@ -407,10 +409,10 @@ def test_ground_station_heartbeat_loss_returns(tmp_path):
 
         a = f.run(t_stop + timeout + 2.0, script)
         t_ret = first_time(a["t"], a["mode"] == "return")
-        lower = t_stop + timeout - 0.3      # in-process: seen on every tick until t_stop
-    # Up to 1 s after COM_DL_LOSS_T on the plant's clock: the face's slow tick (0.1 s) and,
-    # over MAVLink, this process's lag in reading sim time (its t_stop is late, not early)
-    assert t_ret is not None and lower < t_ret <= t_stop + timeout + 1.0, (t_ret, lower, t_stop)
+    # In-process the link is seen on every tick until t_stop and COM_DL_LOSS_T runs on the
+    # plant's clock: the return comes after it, within the face's slow tick (0.1 s) + margin
+    assert t_ret is not None and t_stop + timeout - 0.3 < t_ret <= t_stop + timeout + 1.0, (
+        t_ret, t_stop)
     print(f"\nGCS loss: return {t_ret - t_stop:.3f} s after the last heartbeat (timeout "
           f"{timeout:g} s)")
 

@@ -201,6 +201,7 @@ class Responder:
         self.hello_s = hello_s    # heartbeat period while no frame comes
         self.arrival_wall = {}    # t_us -> time.monotonic() when that frame first arrived
         self.hello_wall = []      # time.monotonic() of every heartbeat sent
+        self.answer_wall = {}     # t_us -> time.monotonic() when its answer first left
 
     @property
     def port(self) -> int:
@@ -234,6 +235,7 @@ class Responder:
             data = self.actuator_bytes(t_us, controls, armed)
             self._answer_bytes = {t_us: data}
         self.sock.sendto(data, self.addr)
+        self.answer_wall.setdefault(t_us, time.monotonic())
 
     def _datagram(self, data: bytes):
         """Take one datagram in; returns the time_usec of its HIL_SENSOR or None."""
@@ -346,13 +348,15 @@ class Responder:
         w0 = self.schedule_origin_wall(speed)
         return {t: w - t * 1e-6 / speed - w0 for t, w in self.arrival_wall.items()}
 
-    def local_lateness_s(self, speed: float, t_us: int, window_s: float = 1.0) -> float:
+    def local_lateness_s(self, speed: float, t_us: int, window_s: float = 1.0,
+                         wall: dict | None = None) -> float:
         """Like :meth:`schedule_lateness_s` for one frame, against the schedule of the
         frames of the ``window_s`` simulated seconds before it: a plant that re-anchored
-        its schedule earlier is not counted late for it."""
+        its schedule earlier is not counted late for it.  ``wall=self.answer_wall``
+        measures when the frame's answer left instead of when the frame arrived."""
         offsets = [w - t * 1e-6 / speed for t, w in self.arrival_wall.items()
                    if t_us - window_s * 1e6 <= t <= t_us]
-        return self.arrival_wall[t_us] - t_us * 1e-6 / speed - min(offsets)
+        return (wall or self.arrival_wall)[t_us] - t_us * 1e-6 / speed - min(offsets)
 
     def run_to_exit(self, plant: PlantProcess, wall_timeout: float = 120.0) -> None:
         """Answer frames until the plant process exits (``--duration``)."""

@@ -285,22 +285,24 @@ def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path
     # seconds behind the schedule, and the plant reads it on its next frame) to the last
     answered = (t > t_first) & (t <= t_last)
     t_on = t[answered][np.flatnonzero(cmd[answered] > 4.0)[0]]
-    assert t_on - t_first <= speed * late[t_first_us] + slack_s, (t_on, t_first,
-                                                                  late[t_first_us])
+    late_first = r.local_lateness_s(speed, t_first_us, wall=r.answer_wall)
+    assert t_on - t_first <= speed * late_first + slack_s, (t_on, t_first, late_first)
     assert np.all(cmd[(t >= t_on) & (t <= t_last)] > 4.0)
     t_cut = t[np.flatnonzero((t > t_last) & (cmd == 0.0))[0]]
     assert np.all(cmd[t >= t_cut] == 0.0)                       # and never again
     # The ESCs held the last command for the timeout, 0.25 s wall = 1 s simulated at 4x,
-    # counted from the last answer's arrival (late[t_last] behind), less whatever the plant
-    # itself fell behind its schedule meanwhile (at most the lateness of the frames then).
+    # counted from the last answer's arrival (it left late_last behind the schedule), less
+    # whatever the plant itself fell behind its schedule meanwhile (at most the lateness of
+    # the frames then) and plus what the plant lost in reading it (the frames then show it:
+    # a plant that stalls falls behind, then catches up to its schedule).
     # (Lateness against the schedule of the second before: the plant re-anchors when it is
     # more than 0.5 s behind, and a re-anchored schedule is not lateness.)
     t_cut_us = min(f for f in r.frames if f >= round(t_cut * 1e6))
     behind = max(r.local_lateness_s(speed, f) for f in r.frames if t_last_us <= f <= t_cut_us)
-    late_last = r.local_lateness_s(speed, t_last_us)
+    late_last = r.local_lateness_s(speed, t_last_us, wall=r.answer_wall)
     held = t_cut - t_last
     assert (speed * (timeout_s - behind) < held
-            <= speed * (late_last + timeout_s) + slack_s), (held, behind, late_last)
+            <= speed * (late_last + behind + timeout_s) + slack_s), (held, behind, late_last)
     # paced: never faster than 4x the wall clock.  run(1.2) returned on frame r.pending,
     # which reached us late[r.pending] behind the schedule; the plant then still had
     # T − t_pending to run, which takes at least that / speed of wall time.
