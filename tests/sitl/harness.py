@@ -202,6 +202,9 @@ class Responder:
         self._answer_bytes = {}
         self._last_hello = -1e9
         self.hello_s = hello_s    # heartbeat period while no frame comes
+        self.arrival_wall = {}    # t_us -> time.monotonic() when that frame first arrived
+        self.hello_wall = []      # time.monotonic() of every heartbeat sent
+        self.answer_wall = {}     # t_us -> time.monotonic() when its answer first left
 
     @property
     def port(self) -> int:
@@ -217,6 +220,7 @@ class Responder:
         self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR,
                                             mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 0))
         self._last_hello = time.monotonic()
+        self.hello_wall.append(self._last_hello)
 
     def actuator_bytes(self, t_us: int, controls, armed: bool) -> bytes:
         msg = self.mav.hil_actuator_controls_encode(
@@ -234,6 +238,7 @@ class Responder:
             data = self.actuator_bytes(t_us, controls, armed)
             self._answer_bytes = {t_us: data}
         self.sock.sendto(data, self.addr)
+        self.answer_wall.setdefault(t_us, time.monotonic())
 
     def _datagram(self, data: bytes):
         """Take one datagram in; returns the time_usec of its HIL_SENSOR or None."""
@@ -248,6 +253,7 @@ class Responder:
         self.received.append(t_us)
         if not self.frames or t_us > self.frames[-1]:
             self.frames.append(t_us)
+            self.arrival_wall[t_us] = time.monotonic()
             for m in msgs:
                 kind = m.get_type()
                 self.latest[kind] = m
@@ -312,6 +318,48 @@ class Responder:
                     self.pending = t_us
                     return
                 self._answer(t_us)
+
+    def listen(self, plant: PlantProcess, wall_timeout: float = 60.0) -> None:
+        """Take frames in (``frames``, ``arrival_wall``) without answering, until ``plant`` exits."""
+        deadline = time.monotonic() + wall_timeout
+        self.sock.setblocking(False)
+        while plant.running():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"plant still running after {wall_timeout} s")
+            if not select.select([self.sock], [], [], 0.05)[0]:
+                continue
+            while True:
+                try:
+                    data, _ = self.sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                self._datagram(data)
+
+    def schedule_origin_wall(self, speed: float) -> float:
+        """The wall time W0 at which a plant paced at ``speed`` was at t = 0 (estimate, ≥ W0)."""
+        return min(w - t * 1e-6 / speed for t, w in self.arrival_wall.items())
+
+    def schedule_lateness_s(self, speed: float) -> dict:
+        """t_us -> how late (wall s) each frame arrived behind the plant's pacing schedule.
+
+        A plant paced at ``speed`` sends frame t at wall W0 + t/speed or later, never earlier
+        (sitl/server.py ``_run_realtime``); W0 is estimated by the earliest arrival.  The
+        lateness is the plant's own delay plus this process's: both are what a busy machine
+        adds, in wall seconds.  (If the plant re-anchored its schedule, > 0.5 s behind, the
+        later frames count as late: an over-estimate.)
+        """
+        w0 = self.schedule_origin_wall(speed)
+        return {t: w - t * 1e-6 / speed - w0 for t, w in self.arrival_wall.items()}
+
+    def local_lateness_s(self, speed: float, t_us: int, window_s: float = 1.0,
+                         wall: dict | None = None) -> float:
+        """Like :meth:`schedule_lateness_s` for one frame, against the schedule of the
+        frames of the ``window_s`` simulated seconds before it: a plant that re-anchored
+        its schedule earlier is not counted late for it.  ``wall=self.answer_wall``
+        measures when the frame's answer left instead of when the frame arrived."""
+        offsets = [w - t * 1e-6 / speed for t, w in self.arrival_wall.items()
+                   if t_us - window_s * 1e6 <= t <= t_us]
+        return (wall or self.arrival_wall)[t_us] - t_us * 1e-6 / speed - min(offsets)
 
     def run_to_exit(self, plant: PlantProcess, wall_timeout: float = 120.0) -> None:
         """Answer frames until the plant process exits (``--duration``)."""
@@ -439,6 +487,12 @@ class LossyProxy:
         self.client = None
         self.passed = {"up": 0, "down": 0}
         self.dropped = {"up": 0, "down": 0}
+        # drops on the lockstep's critical path: a frame (HIL_SENSOR) or an answer
+        # (HIL_ACTUATOR_CONTROLS) whose very bytes had not got through before.  A resend is
+        # byte-identical to its original, so dropping a copy of one that already passed
+        # (a resend the wall clock fired on a busy machine) costs nothing.
+        self.critical_dropped = {"up": 0, "down": 0}
+        self._passed_critical = set()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
 
@@ -456,10 +510,24 @@ class LossyProxy:
         self.front.close()
         self.back.close()
 
+    @staticmethod
+    def _msgids(data: bytes):
+        pos = 0
+        while pos + 10 <= len(data) and data[pos] == 0xFD:
+            yield data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16
+            pos += 12 + data[pos + 1] + (13 if data[pos + 2] & 1 else 0)
+
     def _forward(self, direction: str, rng: random.Random, data: bytes, sock, addr) -> None:
+        critical_id = (mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS if direction == "up"
+                       else mavlink.MAVLINK_MSG_ID_HIL_SENSOR)
+        critical = critical_id in self._msgids(data)
         if rng.random() < self.loss:
             self.dropped[direction] += 1
+            if critical and data not in self._passed_critical:
+                self.critical_dropped[direction] += 1
             return
+        if critical:
+            self._passed_critical.add(data)
         self.passed[direction] += 1
         try:
             sock.sendto(data, addr)

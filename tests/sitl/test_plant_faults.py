@@ -188,7 +188,11 @@ def test_bad_frames_and_rejected_commands_are_counted_exactly(tmp_path):
     assert bad == 5 + 4 + 3                 # one count per bad frame, unknown ids included
     assert dropped == 2
     assert foreign == 1                     # the stranger's well-formed answer, ignored
-    assert exit_counters(plant) == {"frames": 25, "bad": 12, "rejected": 2, "resent": 0}
+    # Resends are a wall-clock matter (an answer later than --resend-timeout, e.g. while
+    # this test talks to the plant, or on a busy machine); over loopback each one arrives,
+    # so the count must equal the copies the responder saw, 0 on an idle machine.
+    resent = len(r.received) - len(r.frames)
+    assert exit_counters(plant) == {"frames": 25, "bad": 12, "rejected": 2, "resent": resent}
 
 
 def test_commands_outside_0_1_are_clamped(tmp_path, u_hover):
@@ -237,13 +241,24 @@ def test_lossy_link_lockstep_recovers_every_frame(tmp_path, u_hover, reference_r
     t_us = np.round(log["t_s"] * 1e6).astype(np.int64)
     assert np.all(np.diff(t_us) == 20_000) and t_us[0] == 0      # no row lost or repeated
     assert plant.truth_bytes() == reference_run["bytes"]
-    # Each datagram lost on the critical path (a frame, or its answer) costs one resend.
+    # Each datagram lost on the critical path (a frame, or its answer) costs one resend:
+    # the plant waits for every frame it sent (none is sent at --duration).  Drops of copies
+    # already delivered (spurious resends on a busy machine) and of heartbeats cost none.
     assert resends and resends[0] > 0
-    assert counters["resent"] >= proxy.dropped["up"] + proxy.dropped["down"] - 5
+    critical = proxy.critical_dropped["up"] + proxy.critical_dropped["down"]
+    assert critical > 0.5 * 0.1 * len(r.frames)                  # ~10 % of each way is real loss
+    assert counters["resent"] >= critical, (counters, proxy.critical_dropped, proxy.dropped)
 
 
 def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path, u_hover,
                                                                         vehicle):
+    """Real time at 4x: motors on while answered, held for the timeout, then off; it falls.
+
+    Every bound on simulated time here is stated in the wall-clock delays the run itself
+    measured (``Responder.schedule_lateness_s``): on a busy machine a frame reaches the
+    responder late, and at 4x each wall millisecond is 4 simulated ones.  Nothing is a guess
+    at how busy the machine is.
+    """
     speed, timeout_s, T = 4.0, 0.25, 6.0
     with PlantProcess(tmp_path, "--speed", speed, "--actuator-timeout", timeout_s,
                       "--duration", T, *airborne_args(tmp_path, z_m=-4.0)) as plant:
@@ -251,30 +266,60 @@ def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path
         try:
             r.run(1.2)                      # answer up to 1.2 s, then fall silent
             wall0 = time.monotonic()
-            plant.wait(30)
+            r.listen(plant)                 # go on timing the frames, answering none
             wall = time.monotonic() - wall0
+            plant.wait(10)
         finally:
             r.close()
         assert plant.proc.returncode == 0, plant.output()
         log = plant.truth()
-    t_first, t_last = min(r.answers) * 1e-6, max(r.answers) * 1e-6
+    t_first_us, t_last_us = min(r.answers), max(r.answers)
+    t_first, t_last = t_first_us * 1e-6, t_last_us * 1e-6
+    late = r.schedule_lateness_s(speed)
+    w0 = r.schedule_origin_wall(speed)
     t = log["t_s"]
     cmd = log["u1_cmd_V"]
-    # the responder found the plant early (wall start-up jitter on a loaded machine)
+    # Slack in simulated time for what is not wall delay: the truth log's row period
+    # (--log-rate 50 Hz: 0.02 s), one frame (250 Hz: 0.004 s; the plant reads its socket
+    # once per frame) and the answer's encode + loopback transit (≤ 2 ms wall, 0.008 s at
+    # 4x): 0.032 s, ×1.25 → 0.04 s.
+    slack_s = 0.04
+    # The responder found the plant at its first heartbeat the plant could take: frames
+    # start once the plant has a peer.  The plant's sim time when a heartbeat arrives is at
+    # most speed × (its wall time − W0).  (The vehicle falls from the start: the checks at
+    # the end need the answers to start within ~1 s.)
+    hello = min((w for w in r.hello_wall if w >= w0), default=w0)
+    assert t_first <= speed * (hello - w0) + speed * r.hello_s + slack_s, (t_first, hello - w0)
     assert t_first < 1.0
     # flying on the commands from the first answer on (it takes effect when it arrives:
-    # within a few frames, however the responder was scheduled) to the last
+    # the first answer left when frame t_first reached the responder, late[t_first] wall
+    # seconds behind the schedule, and the plant reads it on its next frame) to the last
     answered = (t > t_first) & (t <= t_last)
     t_on = t[answered][np.flatnonzero(cmd[answered] > 4.0)[0]]
-    assert t_on - t_first < 0.1
+    late_first = r.local_lateness_s(speed, t_first_us, wall=r.answer_wall)
+    assert t_on - t_first <= speed * late_first + slack_s, (t_on, t_first, late_first)
     assert np.all(cmd[(t >= t_on) & (t <= t_last)] > 4.0)
     t_cut = t[np.flatnonzero((t > t_last) & (cmd == 0.0))[0]]
     assert np.all(cmd[t >= t_cut] == 0.0)                       # and never again
-    # the ESCs held the last command for the timeout: 0.25 s wall = 1 s simulated at 4x
-    # (less if the plant fell behind the wall clock, never more)
-    assert 0.3 * speed * timeout_s < t_cut - t_last <= speed * timeout_s + 0.05
-    # paced: never faster than 4x the wall clock
-    assert wall > 0.9 * (T - 1.2) / speed
+    # The ESCs held the last command for the timeout, 0.25 s wall = 1 s simulated at 4x,
+    # counted from the last answer's arrival (it left late_last behind the schedule), less
+    # whatever the plant itself fell behind its schedule meanwhile (at most the lateness of
+    # the frames then) and plus what the plant lost in reading it (the frames then show it:
+    # a plant that stalls falls behind, then catches up to its schedule).
+    # (Lateness against the schedule of the second before: the plant re-anchors when it is
+    # more than 0.5 s behind, and a re-anchored schedule is not lateness.)
+    t_cut_us = min(f for f in r.frames if f >= round(t_cut * 1e6))
+    behind = max(r.local_lateness_s(speed, f) for f in r.frames if t_last_us <= f <= t_cut_us)
+    late_last = r.local_lateness_s(speed, t_last_us, wall=r.answer_wall)
+    held = t_cut - t_last
+    assert (speed * (timeout_s - behind) < held
+            <= speed * (late_last + behind + timeout_s) + slack_s), (held, behind, late_last)
+    # paced: never faster than 4x the wall clock.  run(1.2) returned on frame r.pending,
+    # which reached us late[r.pending] behind the schedule; the plant then still had
+    # T − t_pending to run, which takes at least that / speed of wall time.
+    t_pending = r.pending * 1e-6
+    assert wall >= (T - t_pending) / speed - late[r.pending] - 0.002, (wall, t_pending,
+                                                                       late[r.pending])
     # ... falls and lands: comes to rest at the rest height, level
     m, g = vehicle.body.mass_kg, vehicle.environment.gravity_m_s2
     gear = np.array(vehicle.ground.gear_points_b_m).reshape(-1, 3)
