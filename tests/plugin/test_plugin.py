@@ -181,8 +181,8 @@ def test_a_wait_names_its_condition():
 
 
 def test_the_readme_example_is_the_example_ci_runs():
-    """The README's plugin example is examples/test_quickstart.py, character for character."""
+    """The README's plugin example is examples/test_example_quickstart.py, character for character."""
     readme = (REPO / "README.md").read_text()
     section = readme.split("## Testing your own code against quadsitl", 1)[1]
     block = section.split("```python\n", 1)[1].split("```", 1)[0]
-    assert block == (REPO / "examples" / "test_quickstart.py").read_text()
+    assert block == (REPO / "examples" / "test_example_quickstart.py").read_text()
