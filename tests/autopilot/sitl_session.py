@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -16,14 +17,24 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def run_up(run_dir: Path, duration_s: float, *args: str, initial_state: dict | None = None,
-           timeout_s: float = 300.0, instance: int | None = None) -> subprocess.CompletedProcess:
-    """``quadsitl up --lockstep --duration D`` to completion; returns the finished process."""
+           timeout_s: float = 300.0, instance: int | None = None,
+           params: dict | None = None) -> subprocess.CompletedProcess:
+    """``quadsitl up --lockstep --duration D`` to completion; returns the finished process.
+
+    The autopilot keeps its parameters in a state directory of the run's own, starting
+    from ``params`` (e.g. ``{"QS_POS_INT": 0}`` for the paper's hover design)."""
     if instance is None:
         instance = free_instance(start=20)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    state = run_dir / "state"
+    if params:
+        path = state / f"instance{instance}" / "params.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(params, indent=1, sort_keys=True) + "\n")
     argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--duration",
-            str(duration_s), "--run-dir", str(run_dir), "--instance", str(instance), *args]
+            str(duration_s), "--run-dir", str(run_dir), "--instance", str(instance),
+            f"--autopilot-arg=--state-dir={state}", *args]
     if initial_state is not None:
         path = run_dir / "initial_state.yaml"
         path.write_text(yaml.safe_dump(initial_state))

@@ -31,7 +31,9 @@ def attitude_error_deg(log) -> np.ndarray:
 @pytest.fixture(scope="module")
 def hover_truth_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("hover_truth")
-    run_up(run_dir, 6.5, "--estimator", "truth", *HOLD_NORTH, initial_state=MISALIGNED)
+    # the paper's hover design (§4.1): no position integral
+    run_up(run_dir, 6.5, "--estimator", "truth", *HOLD_NORTH, initial_state=MISALIGNED,
+           params={"QS_POS_INT": 0})
     return run_dir
 
 
