@@ -643,6 +643,10 @@ class Commander:
         act = Action.HOLD if estimate_ok else Action.LAND_BLIND
         what = "holding" if estimate_ok else "no good estimate, descending"
         self.announce(SEV_CRITICAL, f"Sensor frames missing for {gap_s:.2f} s: {what}")
+        # what the integrators learnt before the gap (wind, the hold's ∫p) says nothing of
+        # a vehicle that fell meanwhile: they start empty (a 3 s gap: ∫z wound up over a
+        # 13 m fall and the hold overshot the climb back)
+        self.ap.controller.reset()
         if act <= self.failsafe_action:
             return
         self.failsafe_action = act

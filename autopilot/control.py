@@ -38,6 +38,9 @@ MODES = ("hover", "operator", "automatic", "hold")
 # modes whose integrators are the three components in h of a position error:
 # ∫(v − v_ref) in automatic mode, ∫(p − p_ref) in hold
 _H_INTEGRATORS = ("automatic", "hold")
+# hold mode integrates a position error only within this band (2 × the Bryson table's
+# position_max_m of 0.5 m); the held 4.6 m/s gust peaks at 0.28 m, well inside it
+HOLD_INTEGRATION_BAND_M = 1.0
 # index arrays of each mode's plant states in the controller state
 _PLANT_INDEX = {mode: np.array(lay.plant_states) for mode, lay in LAYOUTS.items()}
 
@@ -142,10 +145,16 @@ class LqrController:
         if ni and not sp.integrate:
             self.integrators = np.zeros(ni)
         elif ni and not self.saturated:
-            errs = [p_err[k - C_P] if k < C_V else v_err[k - C_V] for k in lay.integrated]
+            errs = np.array([p_err[k - C_P] if k < C_V else v_err[k - C_V]
+                             for k in lay.integrated])
+            if sp.mode == "hold":
+                # ∫p learns a steady disturbance (wind), not a transient: an axis whose
+                # error is beyond twice the design's acceptable position excursion (a fall
+                # after a sensor gap, a step of the point) does not integrate, or the
+                # integral winds up over the climb back and overshoots
+                errs[np.abs(errs) > HOLD_INTEGRATION_BAND_M] = 0.0
             lim = self.integrator_limit
-            self.integrators = np.minimum(np.maximum(self.integrators + dt * np.array(errs),
-                                                     -lim), lim)
+            self.integrators = np.minimum(np.maximum(self.integrators + dt * errs, -lim), lim)
         self.u_last = u
         return u
 

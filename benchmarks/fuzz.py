@@ -197,11 +197,18 @@ def run(n_random: int, n_frames: int, rate: float, lockstep: bool, instance: int
         assert v.recv("HEARTBEAT", 20.0) is not None, "no heartbeat"
         v.m.mav.param_set_send(v.sysid, 1, b"MIS_TAKEOFF_ALT", 3.0, M.MAV_PARAM_TYPE_REAL32)
         v.recv("PARAM_VALUE", 3.0, lambda p: p.param_id == "MIS_TAKEOFF_ALT")
-        for _ in range(30):
-            t = v.command_rtt(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
-                              math.nan)
-            if t is not None:
-                break
+        # as on PX4: NAV_TAKEOFF selects Takeoff, arming then climbs (both retried while
+        # the estimator converges)
+        for command, params in ((M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan,
+                                                         math.nan, math.nan)),
+                                (M.MAV_CMD_COMPONENT_ARM_DISARM, (1,))):
+            for _ in range(30):
+                p = list(params) + [0.0] * (7 - len(params))
+                v.m.mav.command_long_send(v.sysid, 1, command, 0, *p)
+                ack = v.recv("COMMAND_ACK", 2.0, lambda a, c=command: a.command == c)
+                if ack is not None and ack.result == M.MAV_RESULT_ACCEPTED:
+                    break
+                time.sleep(0.5)
         hover = v.recv("GLOBAL_POSITION_INT", 120.0, lambda p: abs(p.relative_alt - 3000) < 150)
         assert hover is not None, "did not reach the 3 m hover"
         end = time.monotonic() + 3.0

@@ -193,19 +193,13 @@ class VehicleView:
         """Sensors and outputs seen working over the last window (shared by all links)."""
         now = self.clock()
         if now - self._health_at < self.HEALTH_WINDOW_S:
-            return self._sensor_health_bits
+            return self._sensor_health_bits | self._gps_health(now)
         bits = self.hil.sensor_bits
         self.hil.sensor_bits = 0
         health = 0
         for fields, sensor in self._FIELD_BITS:
             if bits & fields:
                 health |= sensor
-        # MAVSDK reads the GPS bit (present and healthy) as is_global_position_ok: healthy
-        # only with a 3D fix and an estimate that uses it (PX4 likewise reports the GPS
-        # healthy only when the estimator's GPS checks pass)
-        if self.hil.gps is not None and self.hil.gps.fix_type >= 3 and \
-                now - self.hil.gps_wall_s < 2.0 and self.ready():
-            health |= M.MAV_SYS_STATUS_SENSOR_GPS
         failures = getattr(self.ap, "sensor_failures", None)
         if failures is not None:                  # injected failures clear their bits
             for sensor, bit in self._FAILURE_BITS:
@@ -216,7 +210,23 @@ class VehicleView:
         self._frames_at_report = self.ap.frames
         self._health_at = now
         self._sensor_health_bits = health
-        return health
+        return health | self._gps_health(now)
+
+    def _gps_health(self, now: float) -> int:
+        """The GPS bit, judged at every call rather than once per window: it follows the
+        estimate's readiness, which the face reports the moment it changes, and in fast
+        lockstep a 0.5 s wall-clock window is several simulated seconds.
+
+        MAVSDK reads the GPS bit (present and healthy) as is_global_position_ok: healthy
+        only with a 3D fix and an estimate that uses it (PX4 likewise reports the GPS
+        healthy only when the estimator's GPS checks pass)."""
+        failures = getattr(self.ap, "sensor_failures", None)
+        if failures is not None and failures.failed("gps"):
+            return 0
+        if self.hil.gps is not None and self.hil.gps.fix_type >= 3 and \
+                now - self.hil.gps_wall_s < 2.0 and self.ready():
+            return M.MAV_SYS_STATUS_SENSOR_GPS
+        return 0
 
     def sys_status(self):
         ap, cm = self.ap, self.commander

@@ -50,7 +50,11 @@ class PlantProc:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.port = port or free_udp_port()
+        # SIM_* parameters and failure injection from the test itself (not through the
+        # autopilot) go to this port: the plant obeys only its autopilot on the HIL port
+        self.control_port = free_udp_port()
         self.args = [sys.executable, "-m", "sitl", "--lockstep", "--port", str(self.port),
+                     "--control-port", str(self.control_port),
                      "--instance", str(instance), "--run-dir", str(self.run_dir), *args]
         if initial_state is not None:
             path = self.run_dir / "initial_state.yaml"

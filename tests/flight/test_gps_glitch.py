@@ -40,7 +40,7 @@ def test_single_glitch_in_hold_stays_within_20m_and_level(tmp_path):
             assert c.arm().ok and c.takeoff(5.0).ok
             st["phase"], st["t"] = "up", t
         elif ph == "up" and c.mode.value == "hold" and t > st["t"] + 8.0:
-            _set_sim_param(f.plant.port, "SIM_GPS_JUMP_N", 0.001)
+            _set_sim_param(f.plant.control_port, "SIM_GPS_JUMP_N", 0.001)
             st["phase"], st["glitch"] = "glitch", t
 
     # wall time: about 45 s simulated on the EKF; 600 s allows a busy machine

@@ -85,12 +85,12 @@ def test_touchdown_detected_within_2s_with_and_without_gps(tmp_path):
             assert c.arm().ok and c.takeoff().ok
             st["phase"], st["t"] = "up2", t
         elif ph == "up2" and c.mode.value == "hold" and t > st["t"] + 6.0:
-            _inject_gps(f.plant.port, mavlink.FAILURE_TYPE_OFF)
+            _inject_gps(f.plant.control_port, mavlink.FAILURE_TYPE_OFF)
             st["phase"], st["land2"] = "down2", t
         elif ph == "down2" and not c.armed:
             st["phase"], st["rest2"] = "rest2", t
         elif ph == "rest2" and t > st["rest2"] + 3.0:
-            _inject_gps(f.plant.port, mavlink.FAILURE_TYPE_OK)
+            _inject_gps(f.plant.control_port, mavlink.FAILURE_TYPE_OK)
             st["phase"], st["restored"] = "done", t
 
     # wall time: about 50 s of simulated flight on the EKF; 600 s allows a busy machine
