@@ -9,7 +9,9 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import all as mavlink
 
@@ -59,12 +61,20 @@ def test_mavproxy_connects_fetches_parameters_and_lists_waypoints(tmp_path):
         assert len(saved[0].read_text().splitlines()) == 1 + 7
         assert "fence breach" not in out
         assert "Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED" in out, out
-        # Takeoff was selected disarmed; arming climbed (MIS_TAKEOFF_ALT, 2.5 m by default;
-        # 0.3 m below it is well into the climb, whatever the hold's settling)
-        g = sim.gcs()
-        up = g.wait(lambda m: m.relative_alt > 2200, 30.0, "GLOBAL_POSITION_INT")
-        assert up is not None, sim.logs()
-        g.close()
+        # Takeoff was selected disarmed; arming climbed. The climb is judged on the plant's truth log: in lockstep it is over within a
+        # second of wall time, while MAVProxy may take its 10 s to exit (after which the
+        # datalink failsafe, 10 s without MAVProxy's heartbeat, rightly returns the
+        # vehicle). MIS_TAKEOFF_ALT is 2.5 m by default; 0.3 m below it is well into the
+        # climb, whatever the hold's settling.
+        deadline = time.monotonic() + 30.0
+        top = 0.0
+        while time.monotonic() < deadline and top < 2.2:
+            try:
+                top = float(np.max(-np.load(sim.run_dir / "truth.npy")["p_d_m"]))
+            except (OSError, ValueError):
+                pass
+            time.sleep(0.5)
+        assert top > 2.2, sim.logs()
 
 
 def run_mavproxy(argv, cwd, sim, script, timeout: float) -> str:
