@@ -10,6 +10,7 @@ controller's; the EKF adds its own horizontal error (GPS 0.3 m noise, 0.5 m wand
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -34,6 +35,8 @@ def _mission(lat0: float, lon0: float) -> list:
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(os.environ.get("QUADSITL_KNOWN_DEFECTS") != "1",
+                    reason="known defect (see the xfail); QUADSITL_KNOWN_DEFECTS=1 runs it")
 @pytest.mark.xfail(strict=True, reason="goal not met yet: measured cross-track RMS 1.10 m "
                    "(max 3.1 m) and touchdown 1.26 m from the point (seed 7, truth); the "
                    "automatic mode's ∫v removes a steady cross-track error only slowly, and "

@@ -234,13 +234,9 @@ def assert_flight(vehicle: Vehicle, mark: int, *modes: str) -> str:
     for needle in ("Armed", *[f"Mode: {m}" for m in modes], "Landed"):
         assert needle in log, f"no {needle!r} in the autopilot's log:\n{log}"
     assert "Failsafe" not in log, f"a failsafe acted during the flight:\n{log}"
-    # After the disarm the rotors spin down, and arming is refused while they turn
-    # ("rotors are turning"), while the vehicle already reports itself ready (HEARTBEAT
-    # STANDBY, MAVSDK's is_armable): issue 19 item 3.  A flight that follows at once
-    # meets that by the machine's speed, so the next block starts with the rotors
-    # stopped: 5 s of wall clock is >= 2 s simulated even at the 0.4x lockstep measured
-    # with load 14 on 2 cores, and the spin-down was seen to end within 0.7 s simulated.
-    time.sleep(5.0)
+    # After the disarm the rotors spin down and arming is refused while they turn; the
+    # readiness the next block waits for (SYS_STATUS's pre-arm bit, HEARTBEAT STANDBY)
+    # is the Commander's pre-arm checks, so it says "not ready" until they stop.
     return log
 
 

@@ -30,7 +30,7 @@ def test_fuzzed_ports_leave_the_hover_heartbeat_and_commands_intact(tmp_path):
     assert not r["crashed"], (tmp_path / "up.out").read_text()
     iv = r["intervals"]
     # the 1 Hz wall-clock stream; 10 % and 0.8-1.2 s for scheduling on a shared 2-core
-    # machine (as tests/gcs/test_fuzz.py)
+    # machine
     assert len(iv) == 10 and abs(sum(iv) / len(iv) - 1.0) < 0.1, iv
     assert all(0.8 < x < 1.2 for x in iv), iv
     # every command answered, and within MAVSDK's default 0.5 s command time-out

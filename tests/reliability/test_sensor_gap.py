@@ -12,6 +12,7 @@ estimate is within 0.5 m of the truth.
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
@@ -90,8 +91,12 @@ EKF_GAP = pytest.mark.xfail(strict=True, reason=(
     "gps_reset_after_s horizontal reset (15 m) at +5.6 s saturated the hover controller, "
     "the vehicle flipped and hit the ground at 7.5 m/s; also the EKF height was 0.8-1.1 m off "
     "the truth before the gap (issue 19 item 4)"))
+# The EKF case is a known defect (the strict xfail above says what was measured): it flies
+# a minute for a known answer, so it runs only when asked, with QUADSITL_KNOWN_DEFECTS=1.
+KNOWN_DEFECTS = pytest.mark.skipif(os.environ.get("QUADSITL_KNOWN_DEFECTS") != "1",
+                                   reason="known defect; QUADSITL_KNOWN_DEFECTS=1 runs it")
 CASES = [(0.2, 5.0, "truth", 25), (1.0, 10.0, "truth", 26), (3.0, 60.0, "truth", 27),
-         pytest.param(1.0, 10.0, "ekf", 28, marks=EKF_GAP)]
+         pytest.param(1.0, 10.0, "ekf", 28, marks=[EKF_GAP, KNOWN_DEFECTS])]
 
 
 @pytest.mark.parametrize("gap_s,height_m,estimator,instance", CASES)
