@@ -53,6 +53,9 @@ def test_square_mission_reaches_every_waypoint_and_lands_on_the_last(quadsitl_ve
     v = quadsitl_vehicle(seed=1)
     v.wait_until(lambda s: not math.isnan(s.lat_deg), sim_s=30, what="a global position")
     fly_square(v.pymavlink_url, v.state.lat_deg, v.state.lon_deg)
+    # the script's last ACK came on the API link; the harness hears the arming on its
+    # own link a moment later: wait for it, or "landed and disarmed" is the old state
+    v.wait_until(lambda s: s.armed, sim_s=10, what="armed by the script")
     v.wait_until(lambda s: s.landed and not s.armed, sim_s=120,
                  what="landed and disarmed at the end of the mission")
     # every item after the takeoff reported reached, in order
