@@ -86,7 +86,8 @@ class CommandRefused(AssertionError):
 
 
 # --- instances ---------------------------------------------------------------------------------
-def _port_free(port: int) -> bool:
+def port_free(port: int) -> bool:
+    """True if UDP ``port`` on loopback can be bound now."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         s.bind(("127.0.0.1", port))
@@ -120,7 +121,7 @@ class InstanceLease:
                 if exc.errno in (errno.EWOULDBLOCK, errno.EACCES):
                     continue
                 raise
-            if all(_port_free(p) for p in instance_ports(i).values()):
+            if all(port_free(p) for p in instance_ports(i).values()):
                 self.instance, self._fd = i, fd
                 return
             os.close(fd)                       # ports taken by a process not of ours

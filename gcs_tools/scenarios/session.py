@@ -13,7 +13,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -25,6 +24,7 @@ from pymavlink.dialects.v20 import all as mavlink
 
 from ..link import Link
 from ..vehicle import Target, run_command, set_mode_command
+from ..testing import port_free as _port_free
 
 PLANT_COMPONENT = 25
 READY_TIMEOUT_S = 300.0
@@ -32,17 +32,6 @@ READY_TIMEOUT_S = 300.0
 
 class ScenarioError(RuntimeError):
     """The scenario could not be flown (the vehicle refused, a process died, a timeout)."""
-
-
-def _port_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
 
 
 def free_instance(start: int = 30) -> int:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import socket
 import threading
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ from gcs_sitl import Up
 from gcs_tools.cli import main
 from gcs_tools.launcher import instance_ports
 from gcs_tools.statustext import StatusTextJoiner
+from gcs_tools.testing import port_free as _port_free
 
 pytestmark = pytest.mark.slow
 
@@ -294,17 +294,6 @@ def _alive(pid: int) -> bool:
     except OSError:
         return False
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
-
-
-def _port_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")

@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from gcs_tools.testing import InstanceLease, _describe_predicate, instance_ports
+from gcs_tools.testing import port_free as _bindable
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -54,17 +55,6 @@ def _processes_mentioning(text: str) -> list[int]:
         if text in cmdline and state != "Z":
             out.append(int(entry.name))
     return out
-
-
-def _bindable(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
 
 
 def test_a_failing_test_keeps_its_run_directory_and_reports_the_log_tails(tmp_path):

@@ -41,7 +41,6 @@ import re
 import select
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -50,6 +49,7 @@ from pathlib import Path
 import pytest
 
 from readme_blocks import README, Block, command_lines, readme_blocks
+from gcs_tools.testing import port_free
 
 FIXTURES = Path(__file__).parent / "fixtures"
 BIN = Path(sys.executable).parent
@@ -74,17 +74,6 @@ def user_env() -> dict:
                PATH=str(BIN) + os.pathsep + os.environ.get("PATH", ""))
     env.pop("PYTHONPATH", None)       # what `pip install .` gives: no checkout on the path
     return env
-
-
-def port_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
 
 
 class Background:
