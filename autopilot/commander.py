@@ -63,9 +63,9 @@ class Commander:
         self.flight.param = self._params
         self.mode = FlightMode.HOLD
         self.announcements: deque = deque(maxlen=64)     # (severity, text)
-        self.home = None                # (lat_deg, lon_deg, alt_m) of the NED origin
+        self.origin = None                # (lat_deg, lon_deg, alt_m) of the NED origin
         self.battery_min_v = 10.5       # pre-arm: bus voltage
-        self.runner = MissionRunner(self.missions, lambda: self.home, self.announce, self.param)
+        self.runner = MissionRunner(self.missions, lambda: self.origin, self.announce, self.param)
         self.failsafes = FailsafeMonitor(self.param)
         self.failsafe_action = Action.NONE     # the active failsafe's (until the pilot acts)
         self.datalink = DatalinkWatch()      # the GCS heartbeat link (PX4's dataLinkCheck)
@@ -178,27 +178,31 @@ class Commander:
     def set_home(self, lat_deg: float | None = None, lon_deg: float | None = None,
                  alt_m: float | None = None) -> Outcome:
         """MAV_CMD_DO_SET_HOME: the point Return flies to and lands on (None: here).
-        The NED origin (``home``, HOME_POSITION's reference) stays where the estimator put it."""
+        A manual home stays across arming (as PX4's); the NED origin does not move."""
         st = self.state
         if lat_deg is None:
             if st is None:
                 return Outcome(Result.TEMPORARILY_REJECTED, "no position yet")
             p = st.p_ned.copy()
         else:
-            if self.home is None:
+            if self.origin is None:
                 return Outcome(Result.TEMPORARILY_REJECTED, "home not known yet")
             if not all(math.isfinite(v) for v in (lat_deg, lon_deg, alt_m)):
                 return Outcome(Result.DENIED, "set home: position must be finite")
-            p = ned_from_global(lat_deg, lon_deg, alt_m, self.home)
-        self.flight.home_ned = p
+            p = ned_from_global(lat_deg, lon_deg, alt_m, self.origin)
+        self.flight.set_home(p)
         self.announce(SEV_INFO, "Home set")
         return ACCEPTED
 
-    def return_home_global(self):
-        """(lat, lon, alt MSL) of the point Return lands on, or None before home is known."""
-        if self.home is None:
+    @property
+    def home(self):
+        """(lat, lon, alt MSL) of home, or None before the origin is known: where the
+        vehicle was armed, or what DO_SET_HOME set (kept across arming).  Return lands
+        there; HOME_POSITION reports it and ``relative_alt`` is measured from it.  It is
+        not the NED origin (``origin``), which stays where the estimator put it."""
+        if self.origin is None:
             return None
-        return global_from_ned(self.flight.home_ned, self.home)
+        return global_from_ned(self.flight.home_ned, self.origin)
 
     def on_ground(self) -> bool:
         st = self.state
@@ -210,9 +214,9 @@ class Commander:
     def global_position(self):
         """(lat_deg, lon_deg, alt_msl_m) of the estimate, or None before home is known."""
         st = self.state
-        if st is None or self.home is None:
+        if st is None or self.origin is None:
             return None
-        return global_from_ned(st.p_ned, self.home)
+        return global_from_ned(st.p_ned, self.origin)
 
     # --- pre-arm -------------------------------------------------------------------------------
     def prearm_failures(self) -> list[str]:
@@ -243,7 +247,7 @@ class Commander:
             reasons.append("battery critical")
         if self.mode is FlightMode.MISSION:
             try:
-                validate(self.missions.mission, self.home)
+                validate(self.missions.mission, self.origin)
             except MissionError as exc:
                 reasons.append(f"mission: {exc}")
         if self.mode in OPERATOR_MODES and not self._sticks_fresh():
@@ -362,7 +366,7 @@ class Commander:
             self._mission_list = items
             self.runner.reset()
         try:
-            validate(items, self.home)
+            validate(items, self.origin)
         except MissionError as exc:
             return self.refuse(f"Mission denied: {exc}")
         if first is not None:
@@ -420,12 +424,12 @@ class Commander:
                                    yaw_rate: float | None = None,
                                    relative_alt: bool = True) -> Outcome:
         """SET_POSITION_TARGET_GLOBAL_INT: ``alt_m`` above home (``relative_alt``) or MSL."""
-        if self.home is None:
+        if self.origin is None:
             return Outcome(Result.TEMPORARILY_REJECTED, "offboard: home not known yet")
         if not all(math.isfinite(v) for v in (lat_deg, lon_deg, alt_m)):
             return Outcome(Result.DENIED, "offboard: position must be finite")
         alt_msl = self.home[2] + alt_m if relative_alt else alt_m
-        return self.set_position_target(ned_from_global(lat_deg, lon_deg, alt_msl, self.home),
+        return self.set_position_target(ned_from_global(lat_deg, lon_deg, alt_msl, self.origin),
                                         v_ned, yaw, yaw_rate)
 
     def set_attitude_target(self, q, body_rates=None, thrust: float = 0.5) -> Outcome:
@@ -454,14 +458,14 @@ class Commander:
         ``alt_m`` MSL unless ``relative_alt``; ``yaw`` rad)."""
         if not self.armed or not self.in_air:
             return self.refuse("Reposition denied: not flying")
-        if self.home is None:
+        if self.origin is None:
             return self.refuse("Reposition denied: home not known", Result.TEMPORARILY_REJECTED)
         st = self.state
-        cur = global_from_ned(st.p_ned, self.home)
+        cur = global_from_ned(st.p_ned, self.origin)
         lat = lat_deg if math.isfinite(lat_deg) else cur[0]
         lon = lon_deg if math.isfinite(lon_deg) else cur[1]
         alt = (self.home[2] + alt_m if relative_alt else alt_m) if math.isfinite(alt_m) else cur[2]
-        target = ned_from_global(lat, lon, alt, self.home)
+        target = ned_from_global(lat, lon, alt, self.origin)
         heading = yaw if yaw is not None and math.isfinite(yaw) else None
         self._user()
 
@@ -556,17 +560,17 @@ class Commander:
         return o is not None and self.now() - o.t_s <= self.param("COM_OF_LOSS_T")
 
     def _fence_check(self, p_ned) -> str | None:
-        key = (self.missions.version, self.home)
+        key = (self.missions.version, self.origin)
         if key != self._fence_key:
             self._fence_key = key
             try:
-                self._fence = Geofence.from_items(self.missions.fence, self.home) \
+                self._fence = Geofence.from_items(self.missions.fence, self.origin) \
                     if self.missions.fence else Geofence()
             except FenceError as exc:
                 self.announce(SEV_WARNING, f"Geofence ignored: {exc}")
                 self._fence = Geofence()
         return self._fence.breach(p_ned, self.param("GF_MAX_HOR_DIST"),
-                                  self.param("GF_MAX_VER_DIST"))
+                                  self.param("GF_MAX_VER_DIST"), self.flight.home_ned)
 
     # reaction time allowed between the breach prediction and the brake's start: one
     # 10 Hz telemetry period of margin over the one-frame failsafe latency
@@ -658,8 +662,11 @@ class Commander:
     # --- per frame ---------------------------------------------------------------------------
     def update(self) -> None:
         """Called after every control step: events of the flight logic, failsafes."""
-        if self.home is None:
-            self.home = self.ap.home()
+        if self.origin is None:
+            self.origin = self.ap.home()
+            st = self.state
+            if self.origin is not None and st is not None and not self.armed:
+                self.flight.stand_at(st.p_ned)      # home where the vehicle stands (PX4)
         fl = self.flight
         # events from the steps
         while fl.events:

@@ -714,6 +714,7 @@ class FlightLogic:
         self.ref = Reference(np.zeros(3), np.zeros(3))
         self.ground_z_ned = -params.gear_height_m
         self.home_ned = np.array([0.0, 0.0, -params.gear_height_m])
+        self.home_manual = False          # DO_SET_HOME: arming does not move home
         self.sticks: Sticks | None = None
         self.offboard: OffboardTarget | None = None
         self.events: deque = deque(maxlen=256)      # (t_s, name) for the commander
@@ -744,11 +745,23 @@ class FlightLogic:
     def arm(self, state: VehicleState) -> None:
         if self.phase is Phase.DISARMED:
             self.phase = Phase.ARMED
-            self.ground_z_ned = float(state.p_ned[2])
-            self.home_ned = state.p_ned.copy()
+            self.stand_at(state.p_ned)
             self.ref = Reference(state.p_ned.copy(), np.zeros(3), state.yaw_rad, True)
             self.step = None
             log.info("armed at t=%.3f s", state.t_s)
+
+    def stand_at(self, p_ned) -> None:
+        """The vehicle stands at ``p_ned`` (its CoM on the gear): the ground is there,
+        and so is home unless DO_SET_HOME put it elsewhere.  At arming, and when the
+        position is first known."""
+        self.ground_z_ned = float(p_ned[2])
+        if not self.home_manual:
+            self.home_ned = np.array(p_ned, dtype=float)
+
+    def set_home(self, p_ned) -> None:
+        """DO_SET_HOME: home at ``p_ned``, kept across arming."""
+        self.home_ned = np.array(p_ned, dtype=float)
+        self.home_manual = True
 
     def disarm(self) -> None:
         self.phase = Phase.DISARMED

@@ -13,7 +13,8 @@ Fence items (MAV_MISSION_TYPE_FENCE, MISSION_ITEM_INT with x, y in degE7):
 The vehicle is inside when it is inside at least one inclusion area (if
 there is any), outside every exclusion area, within GF_MAX_HOR_DIST of home
 and at most GF_MAX_VER_DIST above it (each 0 = off), as PX4 does.  Geometry
-is in the local NED plane about home (:mod:`autopilot.geo`).
+is in the local NED plane about the origin (:mod:`autopilot.geo`); the distances are
+from home.
 """
 
 from __future__ import annotations
@@ -136,12 +137,15 @@ class Geofence:
     def empty(self) -> bool:
         return not self.polygons and not self.circles
 
-    def breach(self, p_ned, max_hor_m: float = 0.0, max_ver_m: float = 0.0) -> str | None:
-        """Why ``p_ned`` (NED from home) is outside the fence, or None when inside."""
+    def breach(self, p_ned, max_hor_m: float = 0.0, max_ver_m: float = 0.0,
+               home_ned=(0.0, 0.0, 0.0)) -> str | None:
+        """Why ``p_ned`` (NED from the origin) is outside the fence, or None when inside.
+        The distances are measured from ``home_ned``, the areas are in the origin's frame."""
         p_ne = (float(p_ned[0]), float(p_ned[1]))
-        if max_ver_m > 0.0 and -float(p_ned[2]) > max_ver_m:
+        if max_ver_m > 0.0 and float(home_ned[2]) - float(p_ned[2]) > max_ver_m:
             return f"above the maximum height {max_ver_m:g} m"
-        if max_hor_m > 0.0 and math.hypot(*p_ne) > max_hor_m:
+        if max_hor_m > 0.0 and math.hypot(p_ne[0] - float(home_ned[0]),
+                                          p_ne[1] - float(home_ned[1])) > max_hor_m:
             return f"beyond {max_hor_m:g} m from home"
         areas = self.polygons + self.circles
         inclusions = [a for a in areas if a.inclusion]

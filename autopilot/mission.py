@@ -303,9 +303,9 @@ class MissionRunner:
                 continue
             if cmd == DO_SET_HOME:
                 if it.param1 == 1 or (it.x == 0 and it.y == 0):
-                    fl.home_ned = fl.ref.p_ned.copy()
+                    fl.set_home(fl.ref.p_ned)
                 else:
-                    fl.home_ned = self._target(fl, it, fl.ref.p_ned)
+                    fl.set_home(self._target(fl, it, fl.ref.p_ned))
                 self._set_current(seq + 1)
                 continue
             if cmd not in NAV_COMMANDS:

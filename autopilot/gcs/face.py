@@ -267,13 +267,17 @@ class GcsFace:
 
     def _send_readiness_change(self) -> None:
         """SYS_STATUS and HOME_POSITION at once when the readiness changes (estimate
-        usable, arming would pass): see VehicleView.readiness.  The heartbeat keeps its
-        1 Hz (its system_status follows within a period)."""
-        now = self.view.readiness()
+        usable, arming would pass: see VehicleView.readiness), and HOME_POSITION at once
+        when home moves (arming, DO_SET_HOME), as PX4 does.  The heartbeat keeps its 1 Hz
+        (its system_status follows within a period)."""
+        now = (self.view.readiness(), self.commander.home)
         if now == self._readiness_sent:
             return
+        status_changed = self._readiness_sent is None or now[0] != self._readiness_sent[0]
         self._readiness_sent = now
-        for msg in (self.view.sys_status(), self.view.home_position()):
+        msgs = (self.view.sys_status(), self.view.home_position()) if status_changed \
+            else (self.view.home_position(),)
+        for msg in msgs:
             if msg is not None:
                 self.broadcast(msg)
 

@@ -176,36 +176,54 @@ def test_ekf_height_on_the_ground_after_two_minutes(ekf_climbs):
 def test_every_reported_altitude_agrees_with_the_estimate(ekf_climbs):
     """LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD, HOME_POSITION: one height.
 
-    Each message's height above home is compared with the estimate logged at its own
-    time stamp: 0.02 m covers one 4 ms frame at the 2 m/s climb rate (8 mm) and the
-    mm rounding; VFR_HUD has no time stamp, so it is compared only where the estimate
-    moves by less than 0.1 m/s over the 0.25 s between messages (plus the same 0.02 m).
+    Home is where the vehicle stood when it armed (PX4's rule); the NED origin, where the
+    estimator started, does not move.  Every message is turned into a height in the
+    origin's frame with the HOME_POSITION heard last before it (sent at once when home
+    moves) and compared with the estimate logged at its own time stamp: 0.02 m covers one
+    4 ms frame at the 2 m/s climb rate (8 mm) and the mm rounding; VFR_HUD has no time
+    stamp, so it is compared only where the estimate moves by less than 0.1 m/s over the
+    0.25 s between messages (plus the same 0.02 m).
     """
     f = ekf_climbs
     ctl, msgs = f["ctl"], f["msgs"]
-    homes = [m for _, m in msgs if m.get_type() == "HOME_POSITION"]
+    homes = [(ts, m) for ts, m in msgs if m.get_type() == "HOME_POSITION"]
     assert homes
-    home_alt = homes[-1].altitude * 1e-3
-    assert all(abs(m.altitude * 1e-3 - home_alt) < 1e-3 for m in homes)
-    assert all(abs(m.z) < 1e-3 for m in homes)          # home is the NED origin
+    # the origin (home's altitude plus its depth in the local frame) stays put
+    origin_alt = homes[0][1].altitude * 1e-3 + homes[0][1].z
+    assert all(abs(m.altitude * 1e-3 + m.z - origin_alt) < 2e-3 for _, m in homes)
+    # home moved once, at arming, to where the estimate stood then (mm rounding)
+    zs = sorted({round(m.z, 3) for _, m in homes})
+    assert len(zs) <= 2, zs
+    t_arm = f["t_start"]
+    after = [m for ts, m in homes if ts > t_arm + 0.1]
+    assert after, "no HOME_POSITION after arming"
+    z_arm = float(_estimate_at(ctl, np.array([t_arm]), "p_d_m")[0])
+    assert abs(after[-1].z - z_arm) <= 0.02, (after[-1].z, z_arm)
     seen = set()
-    checks = []                           # (kind, received at, height above home, its time)
+    checks = []                           # (kind, received at, height in the origin frame, its time)
     vfr = []                              # (index of the next stamped message, height)
+    home = None
     for ts, m in msgs:
         kind = m.get_type()
+        if kind == "HOME_POSITION":
+            home = m
+            continue
+        if home is None:
+            continue
+        home_alt, home_z = home.altitude * 1e-3, home.z
         if kind == "LOCAL_POSITION_NED":
             checks.append((kind, ts, -m.z, m.time_boot_ms * 1e-3))
         elif kind == "GLOBAL_POSITION_INT":
             h = m.relative_alt * 1e-3
             assert abs((m.alt * 1e-3 - home_alt) - h) <= 2e-3
-            checks.append((kind, ts, h, m.time_boot_ms * 1e-3))
+            checks.append((kind, ts, h - home_z, m.time_boot_ms * 1e-3))
         elif kind == "ALTITUDE":
             h = m.altitude_relative
-            assert abs(m.altitude_local - h) < 1e-3
+            assert abs(m.altitude_local + home_z - h) < 2e-3
             assert abs((m.altitude_amsl - home_alt) - h) < 2e-3
-            checks.append((kind, ts, h, m.time_usec * 1e-6))
+            checks.append((kind, ts, h - home_z, m.time_usec * 1e-6))
         elif kind == "VFR_HUD":
-            vfr.append((len(checks), m.alt - home_alt))
+            vfr.append((len(checks), m.alt - origin_alt))
     tm = np.array([c[3] for c in checks])
     # VFR_HUD has no time stamp: it was sent between the stamped messages received just
     # before and just after it, so its height must lie within what the estimate read
