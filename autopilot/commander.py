@@ -659,6 +659,21 @@ class Commander:
         else:
             self._land(blind=True)
 
+    # disarmed on the ground, home follows a vehicle carried farther than this (PX4 moves
+    # it beyond twice the position accuracy: eph ≈ 0.6 m, epv ≈ 0.3 m with the default GPS)
+    HOME_FOLLOW_XY_M = 1.0
+    HOME_FOLLOW_Z_M = 0.5
+
+    def _home_follows_on_the_ground(self) -> None:
+        fl, st = self.flight, self.state
+        if self.origin is None or st is None or self.armed or fl.home_manual:
+            return
+        if self.landed_state != LANDED_ON_GROUND:
+            return
+        d = np.asarray(st.p_ned, float) - fl.home_ned
+        if math.hypot(d[0], d[1]) > self.HOME_FOLLOW_XY_M or abs(d[2]) > self.HOME_FOLLOW_Z_M:
+            fl.stand_at(st.p_ned)
+
     # --- per frame ---------------------------------------------------------------------------
     def update(self) -> None:
         """Called after every control step: events of the flight logic, failsafes."""
@@ -667,6 +682,7 @@ class Commander:
             st = self.state
             if self.origin is not None and st is not None and not self.armed:
                 self.flight.stand_at(st.p_ned)      # home where the vehicle stands (PX4)
+        self._home_follows_on_the_ground()
         fl = self.flight
         # events from the steps
         while fl.events:

@@ -81,6 +81,60 @@ def test_takeoff_hold_land_and_auto_disarm():
     assert x[k, 5] == pytest.approx(DEFAULTS["MPC_LAND_SPEED"], abs=0.1)
 
 
+def test_home_is_where_the_vehicle_armed_and_set_home_outlasts_arming():
+    """PX4's home: where the vehicle stood when it armed (Return lands there, relative
+    altitude and the fence's distances count from there), not the NED origin; a home set
+    by DO_SET_HOME stays across the next arming.  A first flight ends 6 m north of the
+    origin; the second, armed there, returns there."""
+    sim = Sim()
+    origin = sim.plant.home
+    lat6, lon6, _ = global_from_ned([6.0, 0.0, 0.0], origin)
+    st = {}
+
+    def script(s):
+        if s.t >= 0.2 and "to" not in st:
+            st["arm"], st["to"] = s.cmd.arm(), s.cmd.takeoff(3.0)
+        if s.t >= 6.0 and "rep" not in st:
+            st["rep"] = s.cmd.reposition(lat6, lon6, s.cmd.home[2] + 3.0)
+        if s.t >= 14.0 and "land" not in st:
+            st["land"] = s.cmd.land()
+
+    sim.run(40.0, script, stop=lambda s: "land" in st and not s.ap.flight.armed)
+    assert st["rep"].ok and not sim.ap.flight.armed
+    assert np.hypot(*(sim.plant.x[:2] - [6.0, 0.0])) < 0.1
+    # disarmed on the ground 6 m from its home: home followed it (farther than 1 m)
+    assert np.hypot(*(sim.ap.flight.home_ned[:2] - [6.0, 0.0])) < 0.1
+    # second flight, from 6 m north, with the fence 5 m about home: arming and the
+    # return are about the new home, so neither breaches
+    sim.cmd.set_param_override("GF_MAX_HOR_DIST", 5.0)
+    t1 = sim.t
+    st2 = {}
+
+    def script2(s):
+        if s.t >= t1 + 2.0 and "to" not in st2:
+            st2["arm"], st2["to"] = s.cmd.arm(), s.cmd.takeoff(3.0)
+        if s.t >= t1 + 8.0 and "rtl" not in st2:
+            st2["rtl"] = s.cmd.return_to_launch()
+
+    sim.run(t1 + 40.0, script2, stop=lambda s: "rtl" in st2 and not s.ap.flight.armed)
+    assert st2["arm"].ok and st2["rtl"].ok, (st2, texts(sim)[-5:])
+    assert not any("geofence" in t.lower() for t in texts(sim)), texts(sim)
+    home = sim.cmd.home
+    assert np.hypot(*(sim.ap.flight.home_ned[:2] - [6.0, 0.0])) < 0.1
+    assert home[0] == pytest.approx(lat6, abs=0.1 / 111e3)
+    assert np.hypot(*(sim.plant.x[:2] - sim.ap.flight.home_ned[:2])) < 0.1   # landed at home
+    # DO_SET_HOME at the origin before a third arming: arming keeps it
+    assert sim.cmd.set_home(origin[0], origin[1], origin[2]).ok
+    sim.run(sim.t + 3.0)                                           # the rotors run down
+    assert np.linalg.norm(sim.ap.flight.home_ned[:2]) < 1e-6       # not followed either
+    out = sim.cmd.arm()                   # 6 m from the manual home, fence 5 m about it
+    assert not out.ok and "beyond 5 m from home" in out.reason, out
+    sim.cmd.set_param_override("GF_MAX_HOR_DIST", 0.0)
+    assert sim.cmd.arm().ok
+    assert np.linalg.norm(sim.ap.flight.home_ned[:2]) < 1e-6
+    assert sim.cmd.disarm().ok
+
+
 def test_disarm_in_air_refused_unless_forced():
     sim = Sim(airborne(), airborne_hold=True)
     sim.run(0.5)
@@ -561,6 +615,10 @@ def test_prearm_refuses_outside_fence_and_a_moving_vehicle():
     assert any("moving" in t or "rotors" in t for t in texts(sim))
     ground = Sim()
     ground.run(0.3)
-    ground.cmd.set_param_override("GF_MAX_VER_DIST", 0.05)
-    assert not ground.cmd.arm().ok            # resting CoM is 0.1 m above home: outside
+    ground.cmd.set_param_override("GF_MAX_VER_DIST", 0.5)
+    assert ground.cmd.arm().ok                # at home: inside
+    assert ground.cmd.disarm().ok
+    origin = ground.plant.home
+    assert ground.cmd.set_home(origin[0], origin[1], origin[2] - 1.0).ok
+    assert not ground.cmd.arm().ok            # 1.1 m above a home set below the ground
     assert any("geofence" in t for t in texts(ground))
