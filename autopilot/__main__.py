@@ -1,7 +1,8 @@
-"""``python -m autopilot``: the flight controller process (same as ``quadsitl autopilot``)."""
+"""``python -m autopilot``: the flight controller process (the same command line as
+``quadsitl autopilot``)."""
 
 import sys
 
-from gcs_tools.cli import main
+from .run import main
 
-sys.exit(main(["autopilot", *sys.argv[1:]]))
+sys.exit(main())

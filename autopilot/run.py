@@ -1,4 +1,21 @@
-"""``quadsitl autopilot``: run the flight controller process."""
+"""The autopilot process's command line: ``python -m autopilot``, also ``quadsitl autopilot``.
+
+This module is the autopilot's entry point and imports nothing of ``gcs_tools``
+(of ``sitl`` only the model's errors, for a bad design vehicle file). It
+exposes what a front end needs to offer the same command line:
+
+- :func:`add_arguments` puts the autopilot's options on a parser;
+- :func:`run` flies for parsed arguments and returns the exit status;
+- :class:`AutopilotUserError` is what :func:`run` raises for a mistake the user
+  can fix (a bad option value, a busy port, an unreadable signing key);
+  :class:`sitl.model.ConfigError` for a bad design vehicle file; both are meant
+  to be printed as one line, exit status 2;
+- :func:`main` is ``python -m autopilot``: parse, run, map those errors to status 2.
+
+``quadsitl autopilot`` (``gcs_tools.cli``) is the same parser and :func:`run`;
+when started by ``quadsitl up`` it passes ``on_start`` to end the autopilot with
+its launcher.
+"""
 
 from __future__ import annotations
 
@@ -6,11 +23,22 @@ import argparse
 import logging
 import os
 import signal
+import sys
+from collections.abc import Callable
 
 log = logging.getLogger(__name__)
 
+DESCRIPTION = ("Fly the plant over its HIL link with the paper's LQR, on the plant's "
+               "simulated clock.")
+PROG = "quadsitl autopilot"      # the name user errors are printed under (either front end)
 
-def add_autopilot_arguments(p: argparse.ArgumentParser) -> None:
+
+class AutopilotUserError(Exception):
+    """A mistake in the autopilot's command line the user can fix: one line, exit status 2."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the autopilot's options to ``p``."""
     p.add_argument("--instance", type=int, default=0, metavar="N",
                    help="instance N: system id 1+N, ports offset by N")
     p.add_argument("--plant-port", type=int, default=4560, help="plant HIL port before the offset")
@@ -66,8 +94,7 @@ def _spin_s(spin_us: float | None, default_us: float) -> float:
             else os.cpu_count() or 1
         spin_us = default_us if cpus >= 2 else 0.0
     if not 0 <= spin_us <= 1e6:
-        from gcs_tools.cli import UserError
-        raise UserError(f"--spin-us must be 0 to 1e6 microseconds, got {spin_us!r}")
+        raise AutopilotUserError(f"--spin-us must be 0 to 1e6 microseconds, got {spin_us!r}")
     return spin_us * 1e-6
 
 
@@ -96,20 +123,25 @@ def build_autopilot(args: argparse.Namespace):
     return ap
 
 
-def _cmd_autopilot(args: argparse.Namespace) -> int:
-    from gcs_tools.lifeline import die_with_parent
-    die_with_parent()                    # started by quadsitl up: end with it
+def run(args: argparse.Namespace,
+        on_start: Callable[[Callable[[], None]], None] | None = None) -> int:
+    """Fly for the options of :func:`add_arguments`; the exit status.
+
+    ``on_start``, if given, is called once with the autopilot's clean stop
+    (callable from a signal handler) just before the loop starts. Raises
+    :class:`AutopilotUserError` or :class:`sitl.model.ConfigError` for what the
+    user gave wrong, before anything flies.
+    """
     from .gcs import attach
-    from gcs_tools.cli import UserError
     ap = build_autopilot(args)
     try:
         face = attach(ap, args)
     except (OSError, ValueError) as exc:
-        raise UserError(str(exc)) from None
+        raise AutopilotUserError(str(exc)) from None
     signal.signal(signal.SIGTERM, ap.stop)
     signal.signal(signal.SIGINT, ap.stop)
-    from gcs_tools.lifeline import stop_on_parent_death
-    stop_on_parent_death(ap.stop)
+    if on_start is not None:
+        on_start(ap.stop)
     log.info("autopilot system %d, estimator %s, plant at %s:%d", ap.system_id,
              args.estimator, *ap.plant_addr)
     try:
@@ -120,9 +152,18 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub) -> None:
-    p = sub.add_parser("autopilot", help="run the flight controller process",
-                       description="Fly the plant over its HIL link with the paper's LQR, on "
-                                   "the plant's simulated clock.")
-    add_autopilot_arguments(p)
-    p.set_defaults(func=_cmd_autopilot)
+def main(argv: list[str] | None = None) -> int:
+    """``python -m autopilot``: the autopilot's command line on its own; the exit status."""
+    from sitl.model import ConfigError, TrimError      # a bad design vehicle file
+    parser = argparse.ArgumentParser(prog="python -m autopilot", description=DESCRIPTION)
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    try:
+        return run(args)
+    except (AutopilotUserError, ConfigError, TrimError) as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130

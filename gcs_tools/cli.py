@@ -1,8 +1,17 @@
 """The ``quadsitl`` command line.
 
-Each subcommand lives in its own module and registers itself here with a
-``register(subparsers)`` function; user errors print one line and exit 2,
-never a traceback.
+Each ground-tool subcommand lives in its own module of ``gcs_tools`` and
+registers itself here with a ``register(subparsers)`` function, as does
+``autopilot.cli`` (``quadsitl design``, which raises ``ConfigError``).  The two processes are mapped here
+(:data:`PROCESSES`): ``quadsitl plant`` is ``sitl.cli`` and ``quadsitl
+autopilot`` is ``autopilot.run``, each exposing ``DESCRIPTION``,
+``add_arguments(parser)``, ``run(args, on_start)`` and a user-error class of its
+own; neither imports anything of ``gcs_tools``.  Started by ``quadsitl up``,
+they end with it (:mod:`gcs_tools.lifeline`).
+
+User errors (:class:`~gcs_tools.errors.UserError`, the processes' own,
+``sitl.model.ConfigError`` and ``TrimError``) print one line and exit 2, never a
+traceback.
 """
 
 from __future__ import annotations
@@ -13,13 +22,22 @@ import logging
 import math
 import sys
 
+from autopilot import run as autopilot_run
+from sitl import cli as plant_cli
 from sitl.model import ConfigError, TrimError
+
+from .errors import UserError
 
 log = logging.getLogger(__name__)
 
+__all__ = ["PROCESSES", "UserError", "build_parser", "main"]
 
-class UserError(Exception):
-    """A mistake the user can fix: printed as one line, exit status 2."""
+# subcommand -> (the process's entry-point module, its user-error class, help)
+PROCESSES = {
+    "plant": (plant_cli, plant_cli.PlantUserError, "run the plant (simulated vehicle) process"),
+    "autopilot": (autopilot_run, autopilot_run.AutopilotUserError,
+                  "run the flight controller process"),
+}
 
 
 def _cmd_trim(args: argparse.Namespace) -> int:
@@ -67,25 +85,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_trim)
 
+    from autopilot import cli as design_cli
+    _add_process(sub, "plant")
+    design_cli.register(sub)
+    _add_process(sub, "autopilot")
     for module in _subcommand_modules():
         module.register(sub)
     return parser
 
 
+def _add_process(sub, name: str) -> None:
+    module, _error, help_text = PROCESSES[name]
+    p = sub.add_parser(name, help=help_text, description=module.DESCRIPTION)
+    module.add_arguments(p)
+    p.set_defaults(func=_run_process)
+
+
+def _run_process(args: argparse.Namespace) -> int:
+    """``quadsitl plant`` / ``quadsitl autopilot``: the process's ``run``, which ends with
+    the launcher that started it, if one did; its user errors become ours."""
+    from .lifeline import die_with_parent, stop_on_parent_death
+    module, error, _help = PROCESSES[args.command]
+    die_with_parent()                    # started by quadsitl up: end with it
+    try:
+        return module.run(args, on_start=stop_on_parent_death)
+    except error as exc:
+        raise UserError(str(exc)) from None
+
+
 def _subcommand_modules():
-    """Subcommands defined elsewhere (plant, autopilot, up, ...), imported lazily."""
-    import importlib
-    names = ["sitl.cli", "autopilot.cli", "autopilot.run", "gcs_tools.launcher", "gcs_tools.plots",
-             "gcs_tools.mission", "gcs_tools.fly", "gcs_tools.monitor", "gcs_tools.joystick",
-             "gcs_tools.params", "gcs_tools.scenarios"]
-    modules = []
-    for name in names:
-        try:
-            modules.append(importlib.import_module(name))
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-    return modules
+    """The ground-tool modules registering the other subcommands (up, plot, ...), in the
+    order of ``quadsitl --help``."""
+    from . import fly, joystick, launcher, mission, monitor, params, plots, scenarios
+    return [launcher, plots, mission, fly, monitor, joystick, params, scenarios]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -109,7 +141,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # `python -m gcs_tools.cli`: run the imported module's main, whose UserError is the
-    # class the subcommands raise (this file's own copy, __main__.UserError, is not).
-    from gcs_tools.cli import main as _main
-    sys.exit(_main())
+    sys.exit(main())

@@ -32,6 +32,7 @@ import math
 import sys
 
 from . import missionfile
+from .errors import UserError
 from .link import mavlink
 from .missionfile import INT32_MAX, MissionFileError
 from .telemetry import Telemetry, distance_m
@@ -106,7 +107,6 @@ class Flight:
         """Receive and show progress until ``until()``; UserError on timeout or a lost vehicle,
         :class:`FlightEnded` when the vehicle lands or disarms first (unless
         ``landing_ends``: this wait is for the landing)."""
-        from .cli import UserError
         limit = self.deadline if timeout is None else min(self.deadline,
                                                             self.link.clock() + timeout)
         while not until():
@@ -213,7 +213,6 @@ class Flight:
                   "waiting for the vehicle's position and home", self.args.wait)
 
     def arm(self) -> None:
-        from .cli import UserError
         self.set_phase("arming")
         limit = self.link.clock() + self.args.arm_timeout
         while True:
@@ -231,7 +230,6 @@ class Flight:
         self.t_armed = (self.link.clock(), self.vehicle_ms())
 
     def takeoff(self, alt_m: float) -> None:
-        from .cli import UserError
         self.set_phase("takeoff")
         home_alt = self.tel.home[2]
         since = len(self.target.statustexts)
@@ -244,7 +242,6 @@ class Flight:
                   f"climbing to {alt_m:g} m")
 
     def fly_mission(self) -> None:
-        from .cli import UserError
         n = len(self.items)
         self.set_phase("mission")
         self.tel.reached.clear()
@@ -315,7 +312,6 @@ class Flight:
         self.pump(over, "hovering")
 
     def return_and_land(self) -> None:
-        from .cli import UserError
         down = self._landed() or (self.airborne and bool(self.tel.on_ground))
         own_end = self.ends_by_itself() and self.incomplete is None
         if not down and not own_end and self.tel.mode not in ("return", "land"):
@@ -376,7 +372,6 @@ def mission_takeoff_alt(plan) -> float | None:
 
 
 def _cmd_fly(args) -> int:
-    from .cli import UserError
     from .mission import upload_plan
     plan = None
     if args.mission:

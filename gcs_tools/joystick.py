@@ -33,6 +33,7 @@ import select
 import sys
 from dataclasses import dataclass
 
+from .errors import UserError
 from .link import mavlink
 from .telemetry import Telemetry
 from .vehicle import Command, add_connection_arguments, connect, set_mode_command
@@ -295,7 +296,6 @@ def _screen(stream):
 
 
 def _cmd_joystick(args) -> int:
-    from .cli import UserError
     if not sys.stdin.isatty():
         raise UserError("joystick needs a terminal (stdin is not a TTY)")
     link, target = connect(args)

@@ -6,7 +6,8 @@ the run directory), prints how to connect, and then supervises: Ctrl-C or
 SIGTERM stops both children cleanly; if either child dies the other is
 stopped and the user is told which one died and why.  SIGHUP (the terminal
 closed) stops them like Ctrl-C; a launcher killed outright (SIGKILL) takes
-its children with it (:mod:`gcs_tools.lifeline`: they get SIGTERM).
+its children with it (:mod:`gcs_tools.lifeline`, armed by ``quadsitl plant`` and
+``quadsitl autopilot``, the commands it starts them with).
 
 ``--instances N`` starts N such vehicles, instance ``I+k`` (``I`` from
 ``--instance``, default 0) with system id ``1+I+k`` and PX4 SITL's port
@@ -32,6 +33,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from .errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -108,8 +111,10 @@ def spaced_home(k: int) -> tuple[float, float, float]:
 
 def vehicle_commands(args: argparse.Namespace, instance: int, run_dir: Path,
                      label: str = "", index: int = 0) -> list[Child]:
-    py = sys.executable
-    plant = [py, "-m", "sitl", "--instance", str(instance), "--seed", str(args.seed + instance),
+    # `quadsitl plant` / `quadsitl autopilot` (the same command lines as `python -m sitl` /
+    # `python -m autopilot`): gcs_tools.cli is what makes a child end with its launcher
+    cli = [sys.executable, "-m", "gcs_tools.cli"]
+    plant = [*cli, "plant", "--instance", str(instance), "--seed", str(args.seed + instance),
              "--run-dir", str(run_dir)]
     if index:
         plant += ["--home", *(repr(v) for v in spaced_home(index))]
@@ -125,7 +130,7 @@ def vehicle_commands(args: argparse.Namespace, instance: int, run_dir: Path,
         plant += ["--initial-state", args.initial_state]
     if args.duration is not None:
         plant += ["--duration", str(args.duration)]
-    autopilot = [py, "-m", "autopilot", "--instance", str(instance),
+    autopilot = [*cli, "autopilot", "--instance", str(instance),
                  "--estimator", args.estimator, "--run-dir", str(run_dir),
                  "--ready-file", str(run_dir / "ready-autopilot")]
     if args.design_vehicle or args.vehicle:
@@ -223,7 +228,6 @@ def stop_all(children: list[Child], grace_s: float) -> None:
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
-    from gcs_tools.cli import UserError
     if args.instances < 1:
         raise UserError(f"--instances {args.instances}: at least one vehicle")
     if args.spin_us is not None and not 0 <= args.spin_us <= 1e6:

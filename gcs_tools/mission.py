@@ -15,6 +15,7 @@ import logging
 import sys
 
 from . import missionfile
+from .errors import UserError
 from .link import mavlink
 from .mission_protocol import (MISSION_TYPE_NAMES, Clear, Download, Status, Upload,
                                run_transfer)
@@ -55,9 +56,8 @@ class _Progress:
 def upload_plan(link, target: Target, plan: Plan, types=None) -> list[str]:
     """Upload the plan's lists (all three for a .plan, the mission for WPL); report lines.
 
-    Raises :class:`gcs_tools.cli.UserError` on the first refused or timed-out list.
+    Raises :class:`gcs_tools.errors.UserError` on the first refused or timed-out list.
     """
-    from .cli import UserError
     if types is None:
         types = [0, 1, 2] if plan.kind == "plan" else [0]
     report = []
@@ -81,7 +81,6 @@ def upload_plan(link, target: Target, plan: Plan, types=None) -> list[str]:
 
 
 def download_plan(link, target: Target, types=(0, 1, 2)) -> Plan:
-    from .cli import UserError
     plan = Plan()
     for mtype in types:
         progress = _Progress("downloading")
@@ -114,7 +113,6 @@ def vehicle_home(link, target: Target, timeout: float = 2.0):
 
 
 def _cmd_upload(args) -> int:
-    from .cli import UserError
     try:
         plan = missionfile.read_plan_file(args.file)
     except MissionFileError as exc:
@@ -127,7 +125,6 @@ def _cmd_upload(args) -> int:
 
 
 def _cmd_download(args) -> int:
-    from .cli import UserError
     wanted_plan = args.file.lower().endswith(".plan")
     link, target = connect(args)
     with link:
@@ -146,7 +143,6 @@ def _cmd_download(args) -> int:
 
 
 def _cmd_clear(args) -> int:
-    from .cli import UserError
     types = list(TYPES.values()) if args.type == "all" else [TYPES[args.type]]
     link, target = connect(args)
     with link:

@@ -19,6 +19,7 @@ import struct
 import sys
 
 from . import paramfile
+from .errors import UserError
 from .link import decode_text, mavlink, raw_payload
 from .missionfile import shortest32
 from .paramfile import INT_RANGES, REAL32, TYPE_NAMES, Param, ParamFileError
@@ -203,7 +204,6 @@ def _progress_printer(label: str):
 
 
 def _cmd_get(args) -> int:
-    from .cli import UserError
     link, target = connect(args)
     with link:
         client = ParamClient(link, target, args.component)
@@ -218,7 +218,6 @@ def _cmd_get(args) -> int:
 
 
 def _cmd_set(args) -> int:
-    from .cli import UserError
     link, target = connect(args)
     with link:
         client = ParamClient(link, target, args.component)
@@ -259,7 +258,6 @@ def _stack_info(target) -> tuple[str, str]:
 
 
 def _cmd_dump(args) -> int:
-    from .cli import UserError
     link, target = connect(args)
     with link:
         client = ParamClient(link, target, args.component)
@@ -284,7 +282,6 @@ def _cmd_dump(args) -> int:
 
 
 def _cmd_load(args) -> int:
-    from .cli import UserError
     try:
         wanted = paramfile.read_params_file(args.file)
     except ParamFileError as exc:

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import UserError
+
 log = logging.getLogger(__name__)
 
 
@@ -373,7 +375,6 @@ def plot_run(d: dict, out: Path) -> list[Path]:
 
 
 def _window(text: str):
-    from gcs_tools.cli import UserError
     try:
         t0, t1 = (float(v) if v else None for v in text.split(":"))
     except ValueError:
@@ -383,7 +384,6 @@ def _window(text: str):
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from gcs_tools.cli import UserError
     try:
         signals = load_run(Path(args.source), args.sysid)
     except (FileNotFoundError, ValueError) as exc:

@@ -18,6 +18,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from . import px4
+from .errors import UserError
 from .link import DEFAULT_CONNECT, Link, LinkError, is_vehicle_heartbeat, mavlink
 from .statustext import StatusTextJoiner
 
@@ -88,7 +89,6 @@ class Target:
 
 def connect(args, *, tlog=None, heartbeat: bool = True) -> tuple[Link, Target]:
     """Open ``--connect`` and wait for the vehicle; UserError with the reason otherwise."""
-    from .cli import UserError
     try:
         link = Link(args.connect, tlog=tlog, heartbeat=heartbeat)
     except LinkError as exc:

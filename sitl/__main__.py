@@ -1,7 +1,7 @@
-"""``python -m sitl``: the plant process (same as ``quadsitl plant``)."""
+"""``python -m sitl``: the plant process (the same command line as ``quadsitl plant``)."""
 
 import sys
 
-from gcs_tools.cli import main
+from .cli import main
 
-sys.exit(main(["plant", *sys.argv[1:]]))
+sys.exit(main())

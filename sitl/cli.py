@@ -1,17 +1,43 @@
-"""``quadsitl plant``: run the plant process."""
+"""The plant process's command line: ``python -m sitl``, also ``quadsitl plant``.
+
+This module is the plant's entry point and imports nothing outside ``sitl``.
+It exposes what a front end needs to offer the same command line:
+
+- :func:`add_arguments` puts the plant's options on a parser;
+- :func:`run` runs the plant for parsed arguments and returns the exit status;
+- :class:`PlantUserError` is what :func:`run` raises for a mistake the user can
+  fix (a bad option value, a busy port); :class:`sitl.model.ConfigError` for a
+  bad vehicle file; both are meant to be printed as one line, exit status 2;
+- :func:`main` is ``python -m sitl``: parse, run, map those errors to status 2.
+
+``quadsitl plant`` (``gcs_tools.cli``) is the same parser and :func:`run`; when
+started by ``quadsitl up`` it passes ``on_start`` to end the plant with its
+launcher.
+"""
 
 from __future__ import annotations
 
 import argparse
 import logging
 import os
+import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 log = logging.getLogger(__name__)
 
+DESCRIPTION = ("Run the simulated quadrotor: physics, sensors and the HIL MAVLink link on "
+               "UDP 127.0.0.1:4560+N.")
+PROG = "quadsitl plant"          # the name user errors are printed under (either front end)
 
-def add_plant_arguments(p: argparse.ArgumentParser) -> None:
+
+class PlantUserError(Exception):
+    """A mistake in the plant's command line the user can fix: one line, exit status 2."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the plant's options to ``p``."""
     p.add_argument("--vehicle", metavar="FILE", help="vehicle file (default: the paper's)")
     p.add_argument("--variant", choices=("extended", "no_gyro", "simple_thrust"),
                    help="model variant (default: the vehicle file's)")
@@ -36,8 +62,7 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
                    help="YAML file placing the vehicle (e.g. airborne with a misalignment)")
     p.add_argument("--duration", type=float, default=float("inf"), metavar="S",
                    help="stop after S simulated seconds")
-    # Added: the issue asks for a configurable actuator timeout; the resend timeout lets a
-    # lossy link (or a test of one) recover faster than the 50 ms default.
+    # the resend timeout lets a lossy link (or a test of one) recover faster than 50 ms
     p.add_argument("--actuator-timeout", type=float, default=0.5, metavar="S",
                    help="real time: motors to zero after S wall seconds without "
                         "HIL_ACTUATOR_CONTROLS (default 0.5)")
@@ -74,9 +99,15 @@ def lockstep_spin_s(spin_us: float | None, default_us: float) -> float:
     return spin_us * 1e-6
 
 
-def _cmd_plant(args: argparse.Namespace) -> int:
-    from gcs_tools.lifeline import die_with_parent
-    die_with_parent()                    # started by quadsitl up: end with it
+def run(args: argparse.Namespace,
+        on_start: Callable[[Callable[[], None]], None] | None = None) -> int:
+    """Run the plant for the options of :func:`add_arguments`; the exit status.
+
+    ``on_start``, if given, is called once with the server's clean stop (callable
+    from a signal handler) just before the loop starts. Raises
+    :class:`PlantUserError` or :class:`sitl.model.ConfigError` for what the user
+    gave wrong, before anything runs.
+    """
     from .initial_state import load_initial_state
     from .model import load_vehicle
     from .plant import DEFAULT_HOME, Plant, Rates
@@ -99,8 +130,7 @@ def _cmd_plant(args: argparse.Namespace) -> int:
                 raise ValueError(f"--{name.replace('_', '-')} must be a positive number of "
                                  f"seconds, got {value!r}")
     except ValueError as exc:
-        from gcs_tools.cli import UserError
-        raise UserError(str(exc)) from None
+        raise PlantUserError(str(exc)) from None
     run_dir = Path(args.run_dir) if args.run_dir else \
         Path("runs") / time.strftime(f"plant-%Y%m%d-%H%M%S-i{args.instance}")
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -116,9 +146,8 @@ def _cmd_plant(args: argparse.Namespace) -> int:
                        spin_s=lockstep_spin_s(args.spin_us, 2000.0) if args.lockstep else 0.0)
     try:
         server = PlantServer(plant, cfg)
-    except OSError as exc:            # Fixed: a busy port printed a traceback, not one line
-        from gcs_tools.cli import UserError
-        raise UserError(str(exc)) from None
+    except OSError as exc:            # a busy port: one line, not a traceback
+        raise PlantUserError(str(exc)) from None
     for name in args.disable_sensor:
         plant.sensors.set_enabled(name, False)
         plant.log_event(f"sensor {name} disabled")
@@ -127,11 +156,10 @@ def _cmd_plant(args: argparse.Namespace) -> int:
                       "SIM_GPS_NOISE", "SIM_RPM_NOISE"):
             ok, reason = server.params.set(param, args.noise_scale)
             if not ok:
-                from gcs_tools.cli import UserError
-                raise UserError(f"--noise-scale: {reason}")
+                raise PlantUserError(f"--noise-scale: {reason}")
     install_signal_handlers(server)
-    from gcs_tools.lifeline import stop_on_parent_death
-    stop_on_parent_death(server.stop)
+    if on_start is not None:
+        on_start(server.stop)
     log.info("plant %s (%s) on udp %s:%d, %s, run dir %s", vehicle.name, plant.model.variant,
              cfg.host, cfg.port, "lockstep" if cfg.lockstep else f"{speed:g}x real time",
              run_dir)
@@ -142,9 +170,18 @@ def _cmd_plant(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub) -> None:
-    p = sub.add_parser("plant", help="run the plant (simulated vehicle) process",
-                       description="Run the simulated quadrotor: physics, sensors and the "
-                                   "HIL MAVLink link on UDP 127.0.0.1:4560+N.")
-    add_plant_arguments(p)
-    p.set_defaults(func=_cmd_plant)
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sitl``: the plant's command line on its own; the exit status."""
+    from .model import ConfigError, TrimError
+    parser = argparse.ArgumentParser(prog="python -m sitl", description=DESCRIPTION)
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    try:
+        return run(args)
+    except (PlantUserError, ConfigError, TrimError) as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130

@@ -16,6 +16,8 @@ import argparse
 import time
 from pathlib import Path
 
+from ..errors import UserError
+
 DESCRIPTIONS = {
     "hover-misalignment": "§4.1: 20° in every axis, hold the spot",
     "operator-forward": "§4.2: cyclic stick only for 6 s, then stop",
@@ -43,7 +45,6 @@ def run_one(name: str, out: Path, estimator: str, variant: str | None,
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
-    from gcs_tools.cli import UserError
 
     from .report import write_report
     from .session import ScenarioError
