@@ -30,7 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .linearize import C_OMEGA, C_P, C_V, controller_state_from_sim
+from .attitude import heading_of_dcm
+from .linearize import C_OMEGA, C_P, C_V, S_P, S_V, controller_state_from_sim
 from .lqr import LAYOUTS, layout
 from .schedule import ModeGains, Schedule
 
@@ -96,8 +97,8 @@ class LqrController:
         # the controller state of the error against the references: p and v enter as
         # R_hi (p − p_ref) and R_hi (v − v_ref), components in h
         x_err = np.array(x_sim, dtype=float)
-        x_err[0:3] -= sp.p_ref_ned
-        x_err[3:6] -= sp.v_ref_ned
+        x_err[S_P:S_P + 3] -= sp.p_ref_ned
+        x_err[S_V:S_V + 3] -= sp.v_ref_ned
         xc = controller_state_from_sim(x_err, sp.R_ir, sp.w_ri_r)
         p_err = xc[C_P:C_P + 3].copy()
         v_err = xc[C_V:C_V + 3].copy()
@@ -112,7 +113,7 @@ class LqrController:
         lay = layout(sp.mode)
         xp, p_err, v_err = self.feedback(sp, x_sim, gains)
         ni = len(lay.integrated)
-        psi = heading(sp.R_ir)
+        psi = heading_of_dcm(sp.R_ir)                 # ψ_ri (docs/model.md §1)
         if sp.mode != self.mode:
             if sp.mode == "automatic":
                 self.integrators = np.clip(p_err, -self.integrator_limit, self.integrator_limit)
@@ -190,13 +191,3 @@ def yaw_frame(psi: float) -> np.ndarray:
     """R_ir of a level reference frame with heading ψ (rad): R3(ψ)ᵀ."""
     c, s = math.cos(psi), math.sin(psi)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def heading(R_ir: np.ndarray) -> float:
-    """ψ_ri of a reference frame (docs/model.md §1)."""
-    return math.atan2(R_ir[1, 0], R_ir[0, 0])
-
-
-def _heading_dcm(R_ir: np.ndarray) -> np.ndarray:
-    """R_ih, the yaw-only part of r."""
-    return yaw_frame(heading(R_ir))

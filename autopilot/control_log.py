@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .control import heading
+from .attitude import heading_of_dcm
 
 MODE_CODES = {"hover": 0, "operator": 1, "automatic": 2, "hold": 3}
 COLUMNS = (["t_s"] + [f"p_{a}_m" for a in "ned"] + [f"v_{a}_m_s" for a in "ned"]
@@ -62,7 +62,7 @@ class ControlLog:
             row[18:21] = setpoint.p_ref_ned
             row[21:24] = setpoint.v_ref_ned
             R = setpoint.R_ir
-            row[24] = heading(R)
+            row[24] = heading_of_dcm(R)
             row[25] = np.arctan2(R[2, 1], R[2, 2])      # r's tilt, 3-2-1 roll of r
             row[26] = -np.arcsin(np.clip(R[2, 0], -1, 1))
             row[27] = setpoint.speed_m_s

@@ -1,9 +1,11 @@
 """Geodetic ↔ local NED about home: the flat-Earth mapping the estimator uses.
 
 The estimator (autopilot.estimator) turns GPS fixes into NED metres from home
-with Δn = Δlat·π/180·R and Δe = Δlon·π/180·R·cos(lat_home), R = 6 378 137 m;
-mission items, fences and guided targets go through the same mapping so a
-waypoint lands where the estimate will say it is.
+with Δn = Δlat·π/180·R and Δe = Δlon·π/180·R·cos(lat_home) on a sphere of
+radius R = :data:`EARTH_RADIUS_M` = 6 371 000 m (the mean radius; the plant's GPS
+model and PX4 use the same); mission items, fences and guided targets go through
+the same mapping so a waypoint lands where the estimate will say it is.  This is
+the autopilot's one Earth radius.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import math
 
 import numpy as np
 
-EARTH_RADIUS_M = 6371000.0   # as the plant's GPS model and PX4
+EARTH_RADIUS_M = 6371000.0   # mean radius, m: as the plant's GPS model and PX4
 
 
 def ned_from_global(lat_deg: float, lon_deg: float, alt_msl_m: float, home) -> np.ndarray:

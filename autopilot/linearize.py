@@ -49,6 +49,17 @@ STATE_NAMES = ("roll_r", "pitch_r", "yaw_r", "w_x", "w_y", "w_z",
 STATE_UNITS = ("rad",) * 3 + ("rad/s",) * 3 + ("rad/s",) * 4 + ("m",) * 3 + ("m/s",) * 3
 INPUT_NAMES = ("u_1", "u_2", "u_3", "u_4")
 
+# --- simulator state layout (18) ---------------------------------------------------------
+# sitl.model.dynamics' layout, read once at import: the per-frame map
+# (controller_state_from_sim) indexes the estimate's vector by these names, not the model
+# module, and flight.VehicleState.sim_vector builds that vector in this order
+# (p, v, q, w, Omega, state of charge), which is checked here.
+S_P, S_V, S_Q, S_W, S_OMEGA, S_SOC = dyn.X_P, dyn.X_V, dyn.X_Q, dyn.X_W, dyn.X_OMEGA, dyn.X_SOC
+N_SIM = dyn.N_STATE
+if (S_P, S_V, S_Q, S_W, S_OMEGA, S_SOC, N_SIM) != (0, 3, 6, 10, 13, 17, 18):
+    raise ImportError("sitl.model.dynamics changed its state layout; update "
+                      "autopilot.linearize and VehicleState.sim_vector together")
+
 # Design steps are 1e-6 relative (docs/model.md §8); the rotor solves converge to
 # round-off (exact_constants), so the difference-quotient noise is ~1e-16/1e-6 = 1e-10
 # relative to the largest term of a row.
@@ -110,7 +121,7 @@ def controller_state_from_sim(x: np.ndarray, R_ir: np.ndarray | None = None,
     rotated by R_hi = R3(ψ_ri).
     """
     xs = np.asarray(x, dtype=float).tolist()
-    a00, a01, a02, a10, a11, a12, a20, a21, a22 = dcm_from_quat(*xs[dyn.X_Q:dyn.X_Q + 4])
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = dcm_from_quat(*xs[S_Q:S_Q + 4])
     if R_ir is None:
         b = ((a00, a10, a20), (a01, a11, a21), (a02, a12, a22))       # R_ibᵀ
         c, s = 1.0, 0.0
@@ -122,19 +133,19 @@ def controller_state_from_sim(x: np.ndarray, R_ir: np.ndarray | None = None,
               a01 * r02 + a11 * r12 + a21 * r22),
              (a02 * r00 + a12 * r10 + a22 * r20, a02 * r01 + a12 * r11 + a22 * r21,
               a02 * r02 + a12 * r12 + a22 * r22))
-        psi = math.atan2(r10, r00)                    # frames.heading_of
+        psi = math.atan2(r10, r00)                    # attitude.heading_of_dcm(R_ir)
         c, s = math.cos(psi), math.sin(psi)
     pitch = math.asin(max(-1.0, min(1.0, b[2][0])))
     roll = math.atan2(-b[2][1], b[2][2])
     yaw = math.atan2(-b[1][0], b[0][0])
-    wx, wy, wz = xs[dyn.X_W:dyn.X_W + 3]
+    wx, wy, wz = xs[S_W:S_W + 3]
     if w_ri_r is not None:                            # ω_{b/r} = ω_{b/i} − R_br ω_{r/i}
         rx, ry, rz = np.asarray(w_ri_r, dtype=float).tolist()
         wx -= b[0][0] * rx + b[0][1] * ry + b[0][2] * rz
         wy -= b[1][0] * rx + b[1][1] * ry + b[1][2] * rz
         wz -= b[2][0] * rx + b[2][1] * ry + b[2][2] * rz
-    px, py, pz, vx, vy, vz = xs[dyn.X_P:dyn.X_P + 3] + xs[dyn.X_V:dyn.X_V + 3]
-    return np.array((roll, pitch, yaw, wx, wy, wz, *xs[dyn.X_OMEGA:dyn.X_OMEGA + 4],
+    px, py, pz, vx, vy, vz = xs[S_P:S_P + 3] + xs[S_V:S_V + 3]
+    return np.array((roll, pitch, yaw, wx, wy, wz, *xs[S_OMEGA:S_OMEGA + 4],
                      c * px + s * py, -s * px + c * py, pz,
                      c * vx + s * vy, -s * vx + c * vy, vz))
 

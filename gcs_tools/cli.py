@@ -2,12 +2,12 @@
 
 Each ground-tool subcommand lives in its own module of ``gcs_tools`` and
 registers itself here with a ``register(subparsers)`` function, as does
-``autopilot.cli`` (``quadsitl design``, which raises ``ConfigError``).  The two processes are mapped here
-(:data:`PROCESSES`): ``quadsitl plant`` is ``sitl.cli`` and ``quadsitl
-autopilot`` is ``autopilot.run``, each exposing ``DESCRIPTION``,
-``add_arguments(parser)``, ``run(args, on_start)`` and a user-error class of its
-own; neither imports anything of ``gcs_tools``.  Started by ``quadsitl up``,
-they end with it (:mod:`gcs_tools.lifeline`).
+``autopilot.cli`` (``quadsitl design``, whose user errors are ``ConfigError``).
+The two processes are mapped here (:data:`PROCESSES`): ``quadsitl plant`` is
+``sitl.cli`` and ``quadsitl autopilot`` is ``autopilot.run``, each exposing
+``DESCRIPTION``, ``add_arguments(parser)``, ``run(args, on_start)`` and a
+user-error class of its own; neither imports anything of ``gcs_tools``.  Started
+by ``quadsitl up``, they end with it (:mod:`gcs_tools.lifeline`).
 
 User errors (:class:`~gcs_tools.errors.UserError`, the processes' own,
 ``sitl.model.ConfigError`` and ``TrimError``) print one line and exit 2, never a

@@ -31,10 +31,10 @@ import logging
 import math
 import sys
 
-from . import missionfile
+from . import planfile
 from .errors import UserError
 from .link import mavlink
-from .missionfile import INT32_MAX, MissionFileError
+from .planfile import INT32_MAX, MissionFileError
 from .telemetry import Telemetry, distance_m
 from .vehicle import add_connection_arguments, connect, run_command, set_mode_command
 
@@ -163,7 +163,7 @@ class Flight:
             return None
         seq = min(mc[0], len(self.items) - 1)
         it = self.items[seq]
-        if it.frame not in missionfile.GLOBAL_FRAMES or INT32_MAX in (it.x, it.y):
+        if it.frame not in planfile.GLOBAL_FRAMES or INT32_MAX in (it.x, it.y):
             return None
         if it.x == 0 and it.y == 0:
             return None
@@ -376,7 +376,7 @@ def _cmd_fly(args) -> int:
     plan = None
     if args.mission:
         try:
-            plan = missionfile.read_plan_file(args.mission)
+            plan = planfile.read_plan_file(args.mission)
         except MissionFileError as exc:
             raise UserError(str(exc)) from None
         if not plan.mission:

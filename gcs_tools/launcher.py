@@ -103,8 +103,9 @@ def spaced_home(k: int) -> tuple[float, float, float]:
     """The home of the k-th vehicle of a launch: :data:`SPACING_M` · k north of the default."""
     import math
 
-    from sitl.plant import DEFAULT_HOME
-    from sitl.sensors import EARTH_RADIUS_M          # the plant's own spherical earth
+    from sitl.plant import DEFAULT_HOME           # the plant's default --home
+
+    from .telemetry import EARTH_RADIUS_M         # the same sphere as the plant's GPS
     lat, lon, alt = DEFAULT_HOME
     return lat + math.degrees(SPACING_M * k / EARTH_RADIUS_M), lon, alt
 

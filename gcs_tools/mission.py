@@ -14,12 +14,12 @@ from __future__ import annotations
 import logging
 import sys
 
-from . import missionfile
+from . import planfile
 from .errors import UserError
 from .link import mavlink
-from .mission_protocol import (MISSION_TYPE_NAMES, Clear, Download, Status, Upload,
+from .mission_transfer import (MISSION_TYPE_NAMES, Clear, Download, Status, Upload,
                                run_transfer)
-from .missionfile import MissionFileError, Plan
+from .planfile import MissionFileError, Plan
 from .vehicle import Target, add_connection_arguments, connect
 
 log = logging.getLogger(__name__)
@@ -114,7 +114,7 @@ def vehicle_home(link, target: Target, timeout: float = 2.0):
 
 def _cmd_upload(args) -> int:
     try:
-        plan = missionfile.read_plan_file(args.file)
+        plan = planfile.read_plan_file(args.file)
     except MissionFileError as exc:
         raise UserError(str(exc)) from None
     link, target = connect(args)
@@ -130,7 +130,7 @@ def _cmd_download(args) -> int:
     with link:
         plan = download_plan(link, target, (0, 1, 2) if wanted_plan else (0,))
     try:
-        kind = missionfile.write_plan_file(plan, args.file)
+        kind = planfile.write_plan_file(plan, args.file)
     except ValueError as exc:
         raise UserError(f"cannot write {args.file}: {exc}") from None
     except OSError as exc:

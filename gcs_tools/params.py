@@ -21,8 +21,8 @@ import sys
 from . import paramfile
 from .errors import UserError
 from .link import decode_text, mavlink, raw_payload
-from .missionfile import shortest32
 from .paramfile import INT_RANGES, REAL32, TYPE_NAMES, Param, ParamFileError
+from .planfile import shortest32
 from .vehicle import add_connection_arguments, connect
 
 log = logging.getLogger(__name__)

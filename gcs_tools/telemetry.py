@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from . import px4
 from .link import decode_text, mavlink
 
-EARTH_RADIUS_M = 6371000.0
+EARTH_RADIUS_M = 6371000.0     # the ground tools' sphere: the plant's GPS model's and PX4's
 RPM_TO_RAD_S = math.pi / 30.0
 
 LANDED_NAMES = {0: "undefined", 1: "on ground", 2: "in air", 3: "taking off", 4: "landing"}

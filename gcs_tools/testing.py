@@ -597,9 +597,9 @@ class SitlVehicle:
     # --- missions -------------------------------------------------------------------------------
     def upload_mission(self, mission) -> None:
         """Upload a ``.plan`` or ``QGC WPL 110`` file (mission, fence and rally points),
-        or a list of :class:`gcs_tools.mission_protocol.WireItem`."""
-        from .mission_protocol import Status, Upload, run_transfer
-        from .missionfile import read_plan_file
+        or a list of :class:`gcs_tools.mission_transfer.WireItem`."""
+        from .mission_transfer import Status, Upload, run_transfer
+        from .planfile import read_plan_file
         if isinstance(mission, (str, Path)):
             lists = {k: v for k, v in read_plan_file(mission).lists().items() if v or k == 0}
         else:

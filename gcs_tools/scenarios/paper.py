@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
-from ..mission_protocol import WireItem
+from ..mission_transfer import WireItem
+from ..telemetry import EARTH_RADIUS_M
 from .report import Result, e123_relative, panels, path3d
 from .session import ScenarioError, Session
 
@@ -29,7 +30,6 @@ def _session(run_dir, *, pos_int: bool = False, **kw) -> Session:
     """A scenario's vehicle, flying the paper's design unless ``pos_int`` asks for the
     position integral of the hold mode (``QS_POS_INT``, on by default for users)."""
     return Session(run_dir, params={"QS_POS_INT": int(pos_int)}, **kw)
-EARTH_RADIUS_M = 6371000.0
 MANUAL_PERIOD_S = 0.02          # MANUAL_CONTROL every 20 ms of wall time
 
 

@@ -231,8 +231,8 @@ class Session:
             self.target.system)
 
     def upload_mission(self, items) -> None:
-        """Upload MISSION_ITEM_INT items (:class:`gcs_tools.mission_protocol.WireItem`)."""
-        from ..mission_protocol import Status, Upload, run_transfer
+        """Upload MISSION_ITEM_INT items (:class:`gcs_tools.mission_transfer.WireItem`)."""
+        from ..mission_transfer import Status, Upload, run_transfer
         transfer = run_transfer(self.link, Upload(self.target.system, self.target.component,
                                                   mavlink.MAV_MISSION_TYPE_MISSION, list(items)))
         if transfer.status is not Status.SUCCESS:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import all as mavlink
 
-from gcs_tools.missionfile import make_item
+from gcs_tools.planfile import make_item
 
 LEG_N_M = 20.0
 ALT_M = 5.0

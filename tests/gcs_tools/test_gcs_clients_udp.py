@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from gcs_fake_vehicle import HOME, FakeVehicle, free_udp_port
-from gcs_tools import missionfile
+from gcs_tools import planfile
 from gcs_tools.cli import main
 from gcs_tools.paramfile import parse_params
 from pymavlink.dialects.v20 import all as mavlink
@@ -39,7 +39,7 @@ def test_plan_round_trip_through_the_vehicle(port, tmp_path, capsys):
         assert [len(v.lists[t]) for t in (0, 1, 2)] == [6, 9, 2]
         out = tmp_path / "back.plan"
         assert run("mission", "download", str(out), *conn(port)) == 0
-        original, back = missionfile.read_plan_file(src), missionfile.read_plan_file(out)
+        original, back = planfile.read_plan_file(src), planfile.read_plan_file(out)
         assert back.same_content(original)
         assert back.home == HOME                        # the vehicle's HOME_POSITION
         # what we write is stable: upload what we downloaded, download again, same bytes
@@ -58,8 +58,8 @@ def test_wpl_round_trip_through_the_vehicle(port, tmp_path):
         assert len(v.lists[0]) == 4 and v.received["MISSION_COUNT"] == 1    # mission only
         out = tmp_path / "back.waypoints"
         assert run("mission", "download", str(out), *conn(port)) == 0
-        back = missionfile.read_plan_file(out)
-        assert back.same_content(missionfile.read_plan_file(src))
+        back = planfile.read_plan_file(out)
+        assert back.same_content(planfile.read_plan_file(src))
         assert run("mission", "upload", str(out), *conn(port)) == 0
         again = tmp_path / "again.txt"
         assert run("mission", "download", str(again), *conn(port)) == 0
@@ -100,7 +100,7 @@ def test_fence_unsupported_vehicle(port, tmp_path, capsys):
         assert "fence: not supported" in capsys.readouterr().out
         out = tmp_path / "x.plan"
         assert run("mission", "download", str(out), *conn(port)) == 0
-        assert len(missionfile.read_plan_file(out).mission) == 3
+        assert len(planfile.read_plan_file(out).mission) == 3
 
 
 def test_clear(port, capsys):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import all as mavlink
 
-from gcs_tools.mission_protocol import (MAX_RETRIES, TIMEOUT_DEFAULT_S, TIMEOUT_ITEM_S, Clear,
+from gcs_tools.mission_transfer import (MAX_RETRIES, TIMEOUT_DEFAULT_S, TIMEOUT_ITEM_S, Clear,
                                         Download, Status, Upload, WireItem)
 
 FENCE = mavlink.MAV_MISSION_TYPE_FENCE

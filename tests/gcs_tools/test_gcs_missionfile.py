@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from gcs_tools import missionfile as mf
-from gcs_tools.missionfile import MissionFileError
+from gcs_tools import planfile as mf
+from gcs_tools.planfile import MissionFileError
 
 FIXTURES = Path(__file__).parent / "fixtures"
 SURVEY = FIXTURES / "survey_gliwice.plan"

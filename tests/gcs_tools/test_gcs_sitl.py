@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from gcs_sitl import Up, is_png
-from gcs_tools import missionfile
+from gcs_tools import planfile
 from gcs_tools.cli import main
 
 pytestmark = pytest.mark.slow
@@ -42,7 +42,7 @@ def test_plan_with_fence_and_rally_round_trips(vehicle, tmp_path, capsys):
     assert "mission: 6 item(s)" in out and "fence: 9 item(s)" in out and "rally: 2" in out
     back = tmp_path / "back.plan"
     assert main(["mission", "download", str(back), *CONNECT]) == 0
-    original, got = missionfile.read_plan_file(src), missionfile.read_plan_file(back)
+    original, got = planfile.read_plan_file(src), planfile.read_plan_file(back)
     assert got.same_content(original), (got, original)
     assert got.home is not None and got.home[:2] == pytest.approx((50.2885, 18.6773), abs=1e-6)
     # our own file survives a second trip byte for byte
@@ -57,7 +57,7 @@ def test_wpl_round_trips(vehicle, tmp_path):
     assert main(["mission", "upload", str(src), *CONNECT]) == 0
     back = tmp_path / "back.waypoints"
     assert main(["mission", "download", str(back), *CONNECT]) == 0
-    assert missionfile.read_plan_file(back).same_content(missionfile.read_plan_file(src))
+    assert planfile.read_plan_file(back).same_content(planfile.read_plan_file(src))
     assert main(["mission", "upload", str(back), *CONNECT]) == 0
     again = tmp_path / "again.waypoints"
     assert main(["mission", "download", str(again), *CONNECT]) == 0
@@ -76,8 +76,8 @@ def test_malformed_file_leaves_the_vehicle_mission_alone(vehicle, tmp_path, caps
     assert "mission.items[2]" in err and "ComplexItem 'survey'" in err
     back = tmp_path / "still.waypoints"
     assert main(["mission", "download", str(back), *CONNECT]) == 0
-    assert missionfile.read_plan_file(back).same_content(
-        missionfile.read_plan_file(FIXTURES / "square.waypoints"))
+    assert planfile.read_plan_file(back).same_content(
+        planfile.read_plan_file(FIXTURES / "square.waypoints"))
 
 
 def test_clear(vehicle, tmp_path, capsys):
@@ -85,11 +85,11 @@ def test_clear(vehicle, tmp_path, capsys):
     assert main(["mission", "clear", "--type", "fence", *CONNECT]) == 0
     back = tmp_path / "after.plan"
     assert main(["mission", "download", str(back), *CONNECT]) == 0
-    plan = missionfile.read_plan_file(back)
+    plan = planfile.read_plan_file(back)
     assert (len(plan.mission), len(plan.fence), len(plan.rally)) == (6, 0, 2)
     assert main(["mission", "clear", *CONNECT]) == 0
     assert main(["mission", "download", str(back), *CONNECT]) == 0
-    plan = missionfile.read_plan_file(back)
+    plan = planfile.read_plan_file(back)
     assert (len(plan.mission), len(plan.fence), len(plan.rally)) == (0, 0, 0)
 
 

@@ -363,13 +363,13 @@ def gt_mission_upload(s: Session, command: str) -> None:
 
 
 def gt_mission_download(s: Session, command: str) -> None:
-    from gcs_tools import missionfile
+    from gcs_tools import planfile
     if not (s.cwd / "survey.plan").exists():
         gt_mission_upload(s, "quadsitl mission upload survey.plan")
     s.need_vehicle()
     ok(s.run_sh(command, COMMAND_TIMEOUT_S))
-    got = missionfile.read_plan_file(s.cwd / "backup.plan")
-    assert got.same_content(missionfile.read_plan_file(s.cwd / "survey.plan")), got
+    got = planfile.read_plan_file(s.cwd / "backup.plan")
+    assert got.same_content(planfile.read_plan_file(s.cwd / "survey.plan")), got
 
 
 def gt_params_dump(s: Session, command: str) -> None:

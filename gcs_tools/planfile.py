@@ -1,4 +1,4 @@
-"""Mission files: QGroundControl ``.plan`` (JSON) and ``QGC WPL 110`` (text).
+"""Plan files (mission, fence, rally): QGroundControl ``.plan`` (JSON) and ``QGC WPL 110`` (text).
 
 Both are read into a :class:`Plan`: three lists of :class:`WireItem` (mission,
 fence, rally) exactly as they will cross the wire in MISSION_ITEM_INT, plus the
@@ -43,7 +43,7 @@ import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .mission_protocol import WireItem
+from .mission_transfer import WireItem
 
 log = logging.getLogger(__name__)
 
