@@ -194,10 +194,9 @@ class UdpLink:
             self.counters.bad_frames += 1
         good = []
         for m in msgs:
-            # Fixed: a BAD_DATA was counted twice (here and through pymavlink's
-            # total_receive_errors, which robust parsing bumps for every BAD_DATA), and an
-            # unknown message id (pymavlink's MAVLink_unknown, CRC unchecked for want of a
-            # CRC_EXTRA) was passed on as a good message and never counted.
+            # counted here only (not also through pymavlink's total_receive_errors, which
+            # robust parsing bumps for every BAD_DATA); an unknown message id (pymavlink's
+            # MAVLink_unknown, CRC unchecked for want of a CRC_EXTRA) is bad, not good
             if m.get_type() == "BAD_DATA" or isinstance(m, mavlink.MAVLink_unknown):
                 self.counters.bad_frames += 1
             else:

@@ -133,10 +133,10 @@ class Plant:
         self.initial = initial
         self._last_good = self.x.copy()
         if initial.airborne:
-            # Fixed: rotors at the hover trim are driven at the trim voltage, so the pack
-            # already carries the hover load.  Before, the bus started at the open-circuit
-            # voltage (12.6 V instead of 12.46 V): the first BATTERY_STATUS read 1.1 % high
-            # and the first physics step ran without the sag.
+            # rotors at the hover trim are driven at the trim voltage, so the pack already
+            # carries the hover load: the bus starts at the sagged voltage (12.46 V), not at
+            # the open-circuit one (12.6 V, which would make the first BATTERY_STATUS 1.1 %
+            # high and the first physics step run without the sag)
             self.u_V[:] = self.hover.voltage_V
             self._record_aux()
             self.env[dyn.ENV_VBUS] = bus_voltage(self.model.c, float(self.x[dyn.X_SOC]),

@@ -206,16 +206,18 @@ class PlantServer:
         plant = self.plant
         x = plant.x
         lat0, lon0, alt0 = plant.home
-        # Fixed: the same flat-Earth mapping (and Earth radius, 6 371 km) as the GPS model;
-        # with 6 378 137 m here the truth and HIL_GPS disagreed by 0.1 % of the distance
-        # from home.
-        lat, lon, _ = geodetic_from_ned(x[0:3], lat0, lon0, alt0)
+        p_ned = x[dyn.X_P:dyn.X_P + 3]
+        v_ned = x[dyn.X_V:dyn.X_V + 3]
+        w_b = x[dyn.X_W:dyn.X_W + 3]
+        # the GPS model's flat-Earth mapping and sphere, so that truth and HIL_GPS agree
+        lat, lon, _ = geodetic_from_ned(p_ned, lat0, lon0, alt0)
         f = plant.model.aux[dyn.AUX_SPECIFIC_FORCE:dyn.AUX_SPECIFIC_FORCE + 3]
-        airspeed = math.sqrt(float(np.sum((x[3:6] - plant.env[0:3]) ** 2)))
+        wind_ned = plant.env[dyn.ENV_WIND:dyn.ENV_WIND + 3]
+        airspeed = math.sqrt(float(np.sum((v_ned - wind_ned) ** 2)))
         return self._enc["HIL_STATE_QUATERNION"](
-            t_us, x[6:10].tolist(), x[10], x[11], x[12], int(round(lat * 1e7)),
-            int(round(lon * 1e7)), int(round((alt0 - x[2]) * 1000)),
-            _clip16(x[3] * 100), _clip16(x[4] * 100), _clip16(x[5] * 100),
+            t_us, x[dyn.X_Q:dyn.X_Q + 4].tolist(), w_b[0], w_b[1], w_b[2],
+            int(round(lat * 1e7)), int(round(lon * 1e7)), int(round((alt0 - p_ned[2]) * 1000)),
+            _clip16(v_ned[0] * 100), _clip16(v_ned[1] * 100), _clip16(v_ned[2] * 100),
             min(int(airspeed * 100), UINT16_MAX), min(int(airspeed * 100), UINT16_MAX),
             _clip16(f[0] / 9.80665 * 1000), _clip16(f[1] / 9.80665 * 1000),
             _clip16(f[2] / 9.80665 * 1000))
@@ -325,8 +327,8 @@ class PlantServer:
             self.last_peer_wall = time.monotonic()
             if self._frame_bytes:
                 self.link.send_bytes(self._frame_bytes, addr)
-                # Fixed: the lockstep loop sent the frame again at once (every run began
-                # with a duplicate of frame 0); it now counts its resend timeout from here.
+                # the lockstep loop counts its resend timeout from this send, or it would
+                # send the frame again at once (a duplicate of frame 0 in every run)
                 self._sent_at = time.monotonic()
 
     def _on_actuators(self, msg, addr) -> None:
@@ -338,8 +340,8 @@ class PlantServer:
         if self.cfg.lockstep:
             if t_us != self.plant.time_us or t_us == self.answered_us:
                 return                     # stale, duplicate or ahead: not this frame's answer
-        # Fixed: the peer used to be taken from any finite HIL_ACTUATOR_CONTROLS before the
-        # lockstep check, so a stale or stray sender could steal the link in lockstep.
+        # the peer is taken only after the lockstep check: a stale or stray sender of
+        # HIL_ACTUATOR_CONTROLS must not take the link over
         self._set_peer(addr)
         self.answered_us = t_us
         self._answer_t_us = self.plant.time_us
@@ -399,8 +401,7 @@ class PlantServer:
         if cmd == mavlink.MAV_CMD_INJECT_FAILURE:
             result = self._inject_failure(msg.param1, msg.param2, msg.param3)
         elif cmd == MAV_CMD_SIM_PLACE and msg.get_type() == "COMMAND_LONG":
-            # Fixed: COMMAND_INT has no param5/6 (x, y are integers), so _place raised
-            # AttributeError and killed the plant; the command is defined for COMMAND_LONG.
+            # defined for COMMAND_LONG only: COMMAND_INT has no param5/6 (x, y are integers)
             result = self._place(msg)
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
@@ -466,7 +467,8 @@ class PlantServer:
             return mavlink.MAV_RESULT_DENIED
         R_ib = dcm_br_from_e123(*(math.radians(a) for a in values[3:6])).T
         self.plant.reset(InitialState(p_ned=tuple(values[0:3]), q_ned_b=tuple(quat_from_dcm(R_ib)),
-                                      airborne=values[6] >= 0.5, soc=float(self.plant.x[17])))
+                                      airborne=values[6] >= 0.5,
+                                      soc=float(self.plant.x[dyn.X_SOC])))
         self.plant.log_event(f"vehicle placed at {values[0:3]} m, attitude {values[3:6]} deg")
         return mavlink.MAV_RESULT_ACCEPTED
 
@@ -480,8 +482,8 @@ class PlantServer:
                 try:
                     self._handle(msg, addr, *via)
                 except Exception:         # noqa: BLE001 - never die on a peer's input
-                    # Fixed: a message that made a handler raise (e.g. a field the handler
-                    # did not expect) stopped the plant; it is now dropped and counted.
+                    # a message that makes a handler raise (e.g. a field the handler does
+                    # not expect) is dropped and counted; the plant keeps running
                     self.rejected += 1
                     log.exception("dropped %s from %s", msg.get_type(), addr)
 
@@ -495,8 +497,8 @@ class PlantServer:
 
     def run(self) -> str:
         """Run until stopped or ``duration_s``; returns why it stopped."""
-        # Fixed: the stop test compared time_us * 1e-6 with duration_s in floating point,
-        # so e.g. --duration 0.1 ran one frame too many (100000 * 1e-6 < 0.1); whole us now.
+        # the stop test is in whole microseconds: time_us * 1e-6 against duration_s in
+        # floating point runs e.g. --duration 0.1 one frame too long (100000 * 1e-6 < 0.1)
         d = self.cfg.duration_s
         self._duration_us = round(d * 1e6) if math.isfinite(d) else math.inf
         try:
@@ -568,10 +570,10 @@ class PlantServer:
             self._poll_until(time.monotonic() + self.plant.frame_us * 1e-6 / speed)
 
     def _poll_until(self, deadline: float) -> None:
-        # Fixed: past the deadline this returned without reading the socket, so a real-time
-        # plant that had fallen behind ran its catch-up frames deaf: commands and the
-        # autopilot's first heartbeat waited, and the actuator timeout could cut motors
-        # whose autopilot was answering.  It now reads what has arrived at least once.
+        # reads what has arrived at least once, even past the deadline: a real-time plant
+        # that has fallen behind must not run its catch-up frames deaf (commands and the
+        # autopilot's first heartbeat would wait, and the actuator timeout could cut
+        # motors whose autopilot is answering)
         while self.running:
             remaining = deadline - time.monotonic()
             self._poll(max(remaining, 0.0))

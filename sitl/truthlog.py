@@ -101,9 +101,9 @@ class TruthLog:
             row[49] = imu.pressure_alt_m
         gps = getattr(plant, "last_gps", None)
         if gps is not None:
-            # Fixed: a GPS without fix (failure "off") has NaN lat/lon/alt, which went
-            # into the log; the log never holds NaN: it keeps the last fix and says so in
-            # gps_fix_type (0 none, 3 3D; 0 before the first sample).
+            # a GPS without fix (failure "off") has NaN lat/lon/alt; the log never holds
+            # NaN: it keeps the last fix and says so in gps_fix_type (0 none, 3 3D; 0
+            # before the first sample)
             if gps.fix_type > 0 and math.isfinite(gps.lat_deg):
                 self._last_fix = (gps.lat_deg, gps.lon_deg, gps.alt_m)
             row[50:53] = self._last_fix
