@@ -1,0 +1,154 @@
+"""What each package may import (docs/architecture.md, "Packages and what each may import").
+
+Read from the source with ``ast``, so an import inside a function counts as much as one
+at the top of a module:
+
+- ``sitl`` imports nothing of ``autopilot`` or ``gcs_tools``;
+- ``autopilot`` imports nothing of ``gcs_tools``, and of ``sitl`` only ``sitl.model``
+  (design: trim, linearise, the vehicle file);
+- ``gcs_tools`` imports ``sitl`` and ``autopilot`` only where :data:`GCS_ALLOWED` says,
+  each with its reason: the two processes' entry points and ``quadsitl design`` in the
+  command line's mapping, and the model's public API;
+- so the packages' import graph has no loop, and ``python -m sitl`` / ``python -m
+  autopilot`` run without loading ``gcs_tools`` (checked on real processes).
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("sitl", "autopilot", "gcs_tools")
+
+# gcs_tools module -> what of sitl / autopilot it may import, and why
+GCS_ALLOWED = {
+    "gcs_tools.cli": {
+        "sitl.cli": "quadsitl plant: the plant's entry point",
+        "autopilot.run": "quadsitl autopilot: the autopilot's entry point",
+        "autopilot.cli": "quadsitl design registers itself",
+        "sitl.model": "quadsitl trim, and ConfigError/TrimError printed as one line",
+    },
+    "gcs_tools.launcher": {
+        "sitl.plant": "the plant's default home, to space the vehicles of one launch",
+    },
+    "gcs_tools.scenarios.report": {
+        "sitl.model": "the model's frames (E123 angles) for the scenario figures",
+    },
+}
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _imports(path: Path) -> list[tuple[int, str]]:
+    """(line, dotted name) of every import in ``path``, relative ones resolved;
+    ``from a import b`` gives ``a.b``."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[:len(package.split(".")) - node.level + 1]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module
+            out += [(node.lineno, f"{module}.{a.name}") for a in node.names]
+    return out
+
+
+def _within(name: str, prefix: str) -> bool:
+    return name == prefix or name.startswith(prefix + ".")
+
+
+def _all_imports(package: str):
+    for path in sorted((ROOT / package).rglob("*.py")):
+        for line, name in _imports(path):
+            yield _module_name(path), f"{path.relative_to(ROOT)}:{line}", name
+
+
+def test_the_reader_resolves_relative_and_lazy_imports():
+    names = {n for _, _, n in _all_imports("sitl")}
+    assert "sitl.cli.main" in names            # sitl/__main__.py: from .cli import main
+    names = {n for _, _, n in _all_imports("gcs_tools")}
+    assert "gcs_tools.lifeline.die_with_parent" in names     # inside a function of cli.py
+    assert "gcs_tools.errors.UserError" in names             # from ..errors (scenarios)
+
+
+def test_sitl_imports_neither_autopilot_nor_gcs_tools():
+    bad = [f"{where}: {name}" for _, where, name in _all_imports("sitl")
+           if _within(name, "autopilot") or _within(name, "gcs_tools")]
+    assert not bad, bad
+
+
+def test_autopilot_imports_no_gcs_tools_and_of_sitl_only_the_model():
+    bad = [f"{where}: {name}" for _, where, name in _all_imports("autopilot")
+           if _within(name, "gcs_tools")
+           or (_within(name, "sitl") and not _within(name, "sitl.model"))]
+    assert not bad, bad
+
+
+def test_gcs_tools_uses_sitl_and_autopilot_only_where_allowed():
+    bad = []
+    for module, where, name in _all_imports("gcs_tools"):
+        if not (_within(name, "sitl") or _within(name, "autopilot")):
+            continue
+        allowed = GCS_ALLOWED.get(module, {})
+        if not any(_within(name, prefix) for prefix in allowed):
+            bad.append(f"{where}: {name}")
+    assert not bad, bad
+
+
+def test_the_packages_import_graph_has_no_loop():
+    edges = {p: set() for p in PACKAGES}
+    for package in PACKAGES:
+        for _, _, name in _all_imports(package):
+            top = name.split(".")[0]
+            if top in PACKAGES and top != package:
+                edges[package].add(top)
+    # a topological order exists: repeatedly remove a package nothing left depends on
+    left = dict(edges)
+    while left:
+        leaves = [p for p, deps in left.items() if not deps & set(left)]
+        assert leaves, f"import loop among {sorted(left)}: {left}"
+        for p in leaves:
+            del left[p]
+    assert edges["sitl"] == set() and edges["autopilot"] == {"sitl"}
+
+
+@pytest.mark.parametrize("package", ["sitl", "autopilot"])
+def test_a_process_runs_its_own_command_line_without_gcs_tools(package):
+    # `python -m <package> --help`, then the modules it loaded
+    code = ("import runpy, sys\n"
+            f"sys.argv = [{package!r}, '--help']\n"
+            "try:\n"
+            f"    runpy.run_module({package!r}, run_name='__main__')\n"
+            "except SystemExit as exc:\n"
+            "    status = exc.code\n"
+            "print('STATUS', status)\n"
+            "print('LOADED', sorted(m for m in sys.modules if m.split('.')[0] == 'gcs_tools'))\n")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert f"usage: python -m {package}" in run.stdout and "--instance" in run.stdout
+    assert "STATUS 0" in run.stdout and "LOADED []" in run.stdout, run.stdout
+
+
+def test_the_three_packages_map_geodetic_coordinates_on_one_sphere():
+    # each package keeps its own constant (they share no code); a launch's vehicle spacing
+    # (gcs_tools), the plant's GPS and the autopilot's NED mapping must agree exactly
+    from autopilot.geo import EARTH_RADIUS_M as autopilot_r
+    from gcs_tools.telemetry import EARTH_RADIUS_M as gcs_r
+    from sitl.sensors import EARTH_RADIUS_M as plant_r
+    assert autopilot_r == plant_r == gcs_r == 6371000.0
