@@ -16,7 +16,10 @@ and logs closed) with :data:`GRACE_S` to finish, after which SIGALRM's
 default action ends the process without needing any more of a busy CPU.
 
 The launcher names itself in the child's environment (:data:`PARENT_ENV`);
-a process started any other way is left alone.
+a process started any other way is left alone.  The child's side is armed by
+``quadsitl plant`` and ``quadsitl autopilot`` (``gcs_tools.cli``), the commands
+the launcher starts its children with: the processes' own packages know
+nothing of launchers.
 """
 
 from __future__ import annotations
