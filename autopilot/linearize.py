@@ -33,8 +33,7 @@ import numpy as np
 
 from sitl.model import Model, default_env
 from sitl.model import dynamics as dyn
-from sitl.model.frames import (dcm_br_from_e123, e123_from_dcm_br, e123_rates, heading_of,
-                               quat_from_dcm, rot3)
+from sitl.model.frames import dcm_br_from_e123, e123_rates, heading_of, quat_from_dcm, rot3
 
 from .attitude import dcm_from_quat
 
