@@ -47,7 +47,6 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-import control
 import numpy as np
 
 from .linearize import C_ANG, C_OMEGA, C_P, C_V, C_W, N_CTRL, STATE_NAMES
@@ -171,6 +170,9 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray,
         No stabilising solution (an uncontrollable unstable mode), or a
         result that is not finite or not stable.
     """
+    # python-control only here, for the design: an autopilot that loads a cached schedule
+    # never imports it (its import, with scipy.signal and matplotlib, is ~1.3 s)
+    import control
     try:
         K, S, E = control.lqr(A, B, Q, R)
     except (ValueError, np.linalg.LinAlgError, control.ControlArgument) as exc:

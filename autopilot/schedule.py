@@ -30,9 +30,9 @@ import tempfile
 import time
 from dataclasses import dataclass
 from functools import lru_cache
+from importlib.metadata import version
 from pathlib import Path
 
-import control
 import numpy as np
 
 import sitl.model as sitl_model
@@ -233,7 +233,7 @@ def code_sources() -> list[Path]:
 @lru_cache(maxsize=1)
 def code_version() -> str:
     """Hash of :func:`code_sources` (names and bytes) and python-control's version."""
-    h = hashlib.sha256(f"format {CACHE_FORMAT}; control {control.__version__}".encode())
+    h = hashlib.sha256(f"format {CACHE_FORMAT}; control {version('control')}".encode())
     for path in code_sources():
         h.update(path.name.encode())
         h.update(path.read_bytes())

@@ -152,3 +152,18 @@ def test_the_three_packages_map_geodetic_coordinates_on_one_sphere():
     from gcs_tools.telemetry import EARTH_RADIUS_M as gcs_r
     from sitl.sensors import EARTH_RADIUS_M as plant_r
     assert autopilot_r == plant_r == gcs_r == 6371000.0
+
+
+def test_the_flying_autopilot_does_not_import_the_design_libraries():
+    """A vehicle start loads a cached gain schedule: python-control (with scipy.signal and
+    matplotlib, ~1.3 s of imports) and scipy.optimize (the trim solver, ~0.45 s) are for
+    the design only, so the modules an autopilot process flies with must not load them.
+    Every test's vehicle start pays for what is imported here."""
+    code = ("import sys\n"
+            "import autopilot.app, autopilot.run, autopilot.gcs.face, autopilot.estimator\n"
+            "heavy = ('control', 'scipy.optimize', 'scipy.signal', 'matplotlib')\n"
+            "print('LOADED', sorted(m for m in sys.modules if m in heavy))\n")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "LOADED []" in run.stdout, run.stdout

@@ -10,7 +10,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from . import dynamics as dyn
 from .frames import dcm_br_from_e123, quat_from_dcm
@@ -156,6 +155,7 @@ class Model:
                                    * np.array([self.c.Jxx, self.c.Jyy, self._jzz_b()]) / 0.05])
 
         z0 = np.concatenate([[0.0, -0.05], hover.omega_rad_s])
+        from scipy.optimize import least_squares    # ~0.45 s to import: trims only
         with np.errstate(all="ignore"):
             sol = least_squares(residual, z0, method="trf", xtol=1e-14, ftol=1e-14, gtol=1e-14,
                                 x_scale=np.array([0.1, 0.1, 100.0, 100.0, 100.0, 100.0]),
