@@ -103,11 +103,21 @@ def instance_ports(instance: int) -> dict[str, int]:
 
 
 class InstanceLease:
-    """An instance number held under an exclusive lock until :meth:`release`."""
+    """An instance number held under an exclusive lock until :meth:`release`.
 
-    def __init__(self, lock_dir: str | Path | None = None):
+    ``InstanceLease()`` takes the first free instance (locked by nobody, its ports free).
+    ``InstanceLease(instance=N)`` waits up to ``wait_s`` for instance N's lock: for a
+    launch that must use N (a fixed port in a test, ``--instances 3`` taking 0..2), so
+    that no lease-taking vehicle is started on N meanwhile (pytest-xdist workers)."""
+
+    def __init__(self, lock_dir: str | Path | None = None, instance: int | None = None,
+                 wait_s: float = 600.0):
         lock_dir = Path(lock_dir or Path(tempfile.gettempdir()) / "quadsitl-instances")
         lock_dir.mkdir(parents=True, exist_ok=True)
+        self._fd = None
+        if instance is not None:
+            self._hold(lock_dir, int(instance), wait_s)
+            return
         # start the scan at a place of this process's own, so that workers starting
         # together rarely contend for the same lock
         start = os.getpid() % len(INSTANCES)
@@ -128,10 +138,48 @@ class InstanceLease:
         raise SitlError(f"no free quadsitl instance: instances {INSTANCES[0]}..{INSTANCES[-1]} "
                         "are all locked or have a port in use")
 
+    def _hold(self, lock_dir: Path, instance: int, wait_s: float) -> None:
+        fd = os.open(lock_dir / f"instance{instance}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError as exc:
+                if exc.errno not in (errno.EWOULDBLOCK, errno.EACCES):
+                    os.close(fd)
+                    raise
+            if time.monotonic() > deadline:
+                os.close(fd)
+                raise SitlError(f"quadsitl instance {instance} stayed locked for {wait_s:g} s "
+                                "(another test run holds it)")
+            time.sleep(0.1)
+        self.instance, self._fd = instance, fd
+
+    def __enter__(self) -> "InstanceLease":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
     def release(self) -> None:
         if self._fd is not None:
             os.close(self._fd)                 # closing the file drops the lock
             self._fd = None
+
+
+def hold_instances(first: int, count: int = 1, wait_s: float = 600.0) -> list[InstanceLease]:
+    """The locks of instances ``first .. first+count-1`` (``quadsitl up --instance FIRST
+    --instances COUNT``), each waited for; release each when the launch has stopped."""
+    held: list[InstanceLease] = []
+    try:
+        for i in range(first, first + count):
+            held.append(InstanceLease(instance=i, wait_s=wait_s))
+    except BaseException:
+        for lease in held:
+            lease.release()
+        raise
+    return held
 
 
 def _die_with_parent() -> None:

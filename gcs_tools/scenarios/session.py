@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import all as mavlink
 
 from ..link import Link
 from ..vehicle import Target, run_command, set_mode_command
-from ..testing import port_free as _port_free
+from ..testing import InstanceLease
 
 PLANT_COMPONENT = 25
 READY_TIMEOUT_S = 300.0
@@ -32,17 +32,6 @@ READY_TIMEOUT_S = 300.0
 
 class ScenarioError(RuntimeError):
     """The scenario could not be flown (the vehicle refused, a process died, a timeout)."""
-
-
-def free_instance(start: int = 30) -> int:
-    """An instance whose ports (4560+i, 18570+i, 14580+i, 14540+i) are all free
-    (the launcher allows 0..39, PX4's layout)."""
-    for i in list(range(start, 40)) + list(range(11, start)):
-        if i + 14540 == 14550:
-            continue
-        if all(_port_free(base + i) for base in (4560, 18570, 14580, 14540)):
-            return i
-    raise ScenarioError("no free instance ports for the scenario's simulator")
 
 
 class Session:
@@ -54,7 +43,10 @@ class Session:
                  autopilot_args: tuple = (), params: dict | None = None):
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.instance = free_instance()
+        # an instance of its own, locked while the session runs (parallel sessions and
+        # test workers never share ports)
+        self._lease = InstanceLease()
+        self.instance = self._lease.instance
         argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--estimator",
                 estimator, "--run-dir", str(self.run_dir), "--instance", str(self.instance),
                 "--seed", str(seed)]
@@ -119,6 +111,7 @@ class Session:
                 self.proc.kill()
                 self.proc.wait()
         self.out.close()
+        self._lease.release()
 
     def _tail(self) -> str:
         try:

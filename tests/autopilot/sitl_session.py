@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gcs_tools.scenarios.session import free_instance
+from gcs_tools.testing import InstanceLease
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -23,8 +23,17 @@ def run_up(run_dir: Path, duration_s: float, *args: str, initial_state: dict | N
 
     The autopilot keeps its parameters in a state directory of the run's own, starting
     from ``params`` (e.g. ``{"QS_POS_INT": 0}`` for the paper's hover design)."""
-    if instance is None:
-        instance = free_instance(start=20)
+    lease = InstanceLease() if instance is None else InstanceLease(instance=instance)
+    try:
+        return _run_up(lease.instance, run_dir, duration_s, *args, initial_state=initial_state,
+                       timeout_s=timeout_s, params=params)
+    finally:
+        lease.release()
+
+
+def _run_up(instance: int, run_dir: Path, duration_s: float, *args: str,
+            initial_state: dict | None, timeout_s: float,
+            params: dict | None) -> subprocess.CompletedProcess:
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     state = run_dir / "state"

@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 from pymavlink.dialects.v20 import all as mavlink
 
-from gcs_tools.scenarios.session import free_instance
+from gcs_tools.testing import InstanceLease
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -172,7 +172,10 @@ class MavlinkFlight:
                  autopilot_args: tuple = (), speed: float | None = None,
                  connect: bool = True):
         from pymavlink import mavutil
-        instance = free_instance(instance)
+        # an instance of its own (locked until exit): ``instance`` is only a preference
+        # kept for the tests' log names
+        self._lease = InstanceLease()
+        instance = self._lease.instance
         self.instance = instance
         self.run_dir = Path(run_dir)
         plant_args = ("--speed", str(speed)) if speed else ()
@@ -219,6 +222,7 @@ class MavlinkFlight:
         if self.link:
             self.link.close()
         self.plant.__exit__(*exc)
+        self._lease.release()
 
     # --- link -------------------------------------------------------------------------------
     def _heartbeat_due(self):

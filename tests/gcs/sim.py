@@ -23,6 +23,8 @@ os.environ.setdefault("MAVLINK20", "1")       # pymavlink's mavutil: MAVLink 2 .
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import all as mavlink  # noqa: E402
 
+from gcs_tools.testing import InstanceLease  # noqa: E402
+
 mavutil.set_dialect("all")                     # ... with the dialect the autopilot uses
 
 REPO = Path(__file__).resolve().parents[2]
@@ -53,6 +55,9 @@ class Sim:
         self.hil_port = 4560 + instance
 
     def __enter__(self) -> "Sim":
+        # the instance's lock: no lease-taking vehicle (the plugin's, another xdist
+        # worker's) starts on these ports meanwhile
+        self.lease = InstanceLease(instance=self.instance)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.out = open(self.run_dir / "up.out", "w")
         self.proc = subprocess.Popen(self.argv, stdout=self.out, stderr=subprocess.STDOUT,
@@ -76,6 +81,7 @@ class Sim:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
         self.out.close()
+        self.lease.release()
 
     def alive(self) -> bool:
         return self.proc.poll() is None

@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+from gcs_tools.testing import hold_instances
+
 REPO = Path(__file__).resolve().parents[2]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -25,6 +27,9 @@ class Up:
             env["QUADSITL_STATE_DIR"] = str(state_dir)    # never the user's parameters
         self.argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep",
                      "--run-dir", str(self.run_dir), *args]
+        # the instances' locks, so that no lease-taking vehicle (the plugin's, another
+        # xdist worker's) starts on these ports meanwhile
+        self.leases = hold_instances(_opt(args, "--instance", 0), _opt(args, "--instances", 1))
         self.out = open(self.out_path, "w")
         self.proc = subprocess.Popen(self.argv, stdout=self.out, stderr=subprocess.STDOUT,
                                      env=env, cwd=REPO)
@@ -55,7 +60,14 @@ class Up:
                 self.proc.kill()
                 self.proc.wait()
         self.out.close()
+        for lease in self.leases:
+            lease.release()
         return self.proc.returncode
+
+
+def _opt(args, name: str, default: int) -> int:
+    args = list(args)
+    return int(args[args.index(name) + 1]) if name in args else default
 
 
 def is_png(path: Path, min_bytes: int = 10_000) -> bool:

@@ -12,6 +12,7 @@ from gcs_tools import joystick, launcher, px4
 from gcs_tools.cli import main
 from gcs_tools.joystick import RELEASE_S, Pacer, Sticks, decode_keys
 from gcs_tools.link import Link, SourceStats, parse_connect, LinkError
+from gcs_tools.testing import InstanceLease
 from gcs_tools.monitor import render
 from gcs_tools.telemetry import Telemetry
 from gcs_tools.vehicle import Target
@@ -186,6 +187,7 @@ def test_connection_strings():
 
 
 def test_busy_port_named_before_anything_starts(tmp_path, capsys):
+    lease = InstanceLease(instance=9)              # no other test's vehicle on 9 meanwhile
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 4569))                              # instance 9's plant port
     try:
@@ -194,6 +196,7 @@ def test_busy_port_named_before_anything_starts(tmp_path, capsys):
         assert "UDP port 4569 (plant of instance 9) is in use" in capsys.readouterr().err
     finally:
         s.close()
+        lease.release()
     assert main(["up", "--instance", "8", "--instances", "3",
                  "--run-dir", str(tmp_path / "r")]) == 2
     assert "allows 0..39 except 10" in capsys.readouterr().err

@@ -49,7 +49,7 @@ from pathlib import Path
 import pytest
 
 from readme_blocks import README, Block, command_lines, readme_blocks
-from gcs_tools.testing import port_free
+from gcs_tools.testing import hold_instances, port_free
 
 FIXTURES = Path(__file__).parent / "fixtures"
 BIN = Path(sys.executable).parent
@@ -560,16 +560,25 @@ def test_both_mavsdk_packages_install_side_by_side():
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
+    # the README's commands use instances 0..2 (`quadsitl up --instances 3`): held for the
+    # module, so that no lease-taking vehicle (another xdist worker's) starts there
+    leases = hold_instances(0, 3)
     busy = [f"{p} ({what})" for p, what in INSTANCE0_PORTS.items() if not port_free(p)]
     if busy:
+        for lease in leases:
+            lease.release()
         pytest.skip("the README's examples use instance 0's ports, and this machine holds "
                     + ", ".join(busy))
     cwd = tmp_path_factory.mktemp("readme") / "user"
     cwd.mkdir()
     s = Session(cwd)
-    yield s
-    if s.vehicle is not None:
-        s.vehicle.up.kill()
+    try:
+        yield s
+    finally:
+        if s.vehicle is not None:
+            s.vehicle.up.kill()
+        for lease in leases:
+            lease.release()
 
 
 @pytest.mark.slow

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from gcs_tools.testing import InstanceLease
+
 INSTANCE = 29
 N = 2000
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "fuzz.py"
@@ -25,8 +27,9 @@ def _fuzz_module():
 @pytest.mark.slow
 def test_fuzzed_ports_leave_the_hover_heartbeat_and_commands_intact(tmp_path):
     fz = _fuzz_module()
-    r = fz.run(N, N, 40_000.0, lockstep=False, instance=INSTANCE, run_dir=tmp_path,
-               n_commands=50)
+    with InstanceLease(instance=INSTANCE):          # no other test's vehicle there meanwhile
+        r = fz.run(N, N, 40_000.0, lockstep=False, instance=INSTANCE, run_dir=tmp_path,
+                   n_commands=50)
     assert not r["crashed"], (tmp_path / "up.out").read_text()
     iv = r["intervals"]
     # the 1 Hz wall-clock stream; 10 % and 0.8-1.2 s for scheduling on a shared 2-core
