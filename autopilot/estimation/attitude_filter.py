@@ -119,18 +119,25 @@ class AttitudeFilter:
         """P ← Φ P Φᵀ + Q, Φ = [[I, −R dt, 0], [0, I, 0], [0, 0, I]] for [δθ_ned, δb_g, δb_a]."""
         p = self._prm
         P = self.P
-        M = [v * dt for v in R]
+        # M = R dt; B = P_θb, C = P_bb (3×3 blocks); written out rather than as nested
+        # comprehensions, each of which is a function call in CPython 3.11
+        M = (R[0] * dt, R[1] * dt, R[2] * dt, R[3] * dt, R[4] * dt, R[5] * dt,
+             R[6] * dt, R[7] * dt, R[8] * dt)
         A0, A1, A2 = P[0], P[1], P[2]
+        P3, P4, P5 = P[3], P[4], P[5]
         B = [[A0[3], A0[4], A0[5]], [A1[3], A1[4], A1[5]], [A2[3], A2[4], A2[5]]]
-        C = [[P[3][3], P[3][4], P[3][5]], [P[4][3], P[4][4], P[4][5]],
-             [P[5][3], P[5][4], P[5][5]]]
-        # B' = B − M C
-        Bn = [[B[i][j] - (M[3 * i] * C[0][j] + M[3 * i + 1] * C[1][j] + M[3 * i + 2] * C[2][j])
-               for j in range(3)] for i in range(3)]
-        # P_θa' = P_θa − M P_ba
-        Ea = [[P[i][6] - (M[3 * i] * P[3][6] + M[3 * i + 1] * P[4][6] + M[3 * i + 2] * P[5][6]),
-               P[i][7] - (M[3 * i] * P[3][7] + M[3 * i + 1] * P[4][7] + M[3 * i + 2] * P[5][7])]
-              for i in range(3)]
+        C0, C1, C2 = (P3[3], P3[4], P3[5]), (P4[3], P4[4], P4[5]), (P5[3], P5[4], P5[5])
+        Bn = []      # B' = B − M C
+        Ea = []      # P_θa' = P_θa − M P_ba
+        for i in range(3):
+            m0, m1, m2 = M[3 * i], M[3 * i + 1], M[3 * i + 2]
+            Bi = B[i]
+            Bn.append([Bi[0] - (m0 * C0[0] + m1 * C1[0] + m2 * C2[0]),
+                       Bi[1] - (m0 * C0[1] + m1 * C1[1] + m2 * C2[1]),
+                       Bi[2] - (m0 * C0[2] + m1 * C1[2] + m2 * C2[2])])
+            Pi = P[i]
+            Ea.append((Pi[6] - (m0 * P3[6] + m1 * P4[6] + m2 * P5[6]),
+                       Pi[7] - (m0 * P3[7] + m1 * P4[7] + m2 * P5[7])))
         # A' = A − M Bᵀ − B' Mᵀ + Qθ
         qth = (p.gyro_noise_rad_s_rthz ** 2) * dt
         for i in range(3):

@@ -94,9 +94,9 @@ class NavFilter:
 
     ``xd``/``xn``: the states at the horizon and now, ``[[p, v, b]_N, [p, v, b]_E,
     [p, v, b, o, g]_D]`` (m, m/s, m/s², m, m); ``Ph`` the 3×3 covariance N and E share,
-    ``Pv`` the 5×5 of D; ``buf`` the buffered frames (:class:`ImuFrame`) not yet at the horizon,
-    ``gps_pending`` the queued fixes (:class:`GpsFix`); ``home`` (lat_deg, lon_deg, alt_m,
-    cos lat) or None; ``a_rot`` the latest R f + g e3 (m/s²) and ``a_kin_lp`` the
+    ``Pv`` the 5×5 of D; ``buf`` the buffered frames (:class:`ImuFrame`) not yet at the
+    horizon, ``gps_pending`` the queued fixes (:class:`GpsFix`); ``home`` (lat_deg,
+    lon_deg, alt_m, cos lat) or None; ``a_rot`` the latest R f + g e3 (m/s²) and ``a_kin_lp`` the
     low-passed a_rot − b (the manoeuvre indicator); ``still_since`` since when the IMU
     was still on every frame (None: it is not); ``landed`` the land detector's word;
     ``t_now`` the latest IMU frame (s).
