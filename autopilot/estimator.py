@@ -34,7 +34,7 @@ API
   counters, reasons);
 * ``set_home(lat_deg, lon_deg, alt_m)``, ``reset(keep_home=False)``;
 * ``set_landed(landed)``: the land detector's word, for the zero-velocity update
-  at rest without GPS (see ``_zero_velocity``).
+  at rest without GPS (see ``autopilot.estimation.navigation``).
 
 Wiring
 ------
