@@ -41,7 +41,7 @@ from .control import LqrController
 from .control_log import ControlLog
 from .rotor_filter import RotorSpeedFilter
 from .sensor_failures import SensorFailures
-from .flight import FlightLogic, FlightParams, Phase, VehicleState
+from .flight import FlightConstants, FlightLogic, Phase, VehicleState
 from .mavlink_io import ActuatorPacker, MavSocket
 
 log = logging.getLogger(__name__)
@@ -145,7 +145,7 @@ class EkfSource:
 class Autopilot:
     """The flight controller on its HIL link."""
 
-    def __init__(self, cfg: AutopilotConfig, schedule, flight_params: FlightParams = FlightParams()):
+    def __init__(self, cfg: AutopilotConfig, schedule, flight_constants: FlightConstants = FlightConstants()):
         self.cfg = cfg
         self.system_id = 1 + cfg.instance
         self.hil = MavSocket("127.0.0.1", 0, self.system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
@@ -153,7 +153,7 @@ class Autopilot:
         self._actuators = ActuatorPacker(self.hil)
         self.plant_addr = (cfg.plant_host, cfg.plant_port + cfg.instance)
         self.controller = LqrController(schedule)
-        self.flight = FlightLogic(flight_params)
+        self.flight = FlightLogic(flight_constants)
         # the land detector's thrust reference: ΣΩ² at the hover trim (V = 0, V_z = 0)
         i_v = int(np.argmin(np.abs(schedule.speeds)))
         i_z = int(np.argmin(np.abs(schedule.climbs)))

@@ -37,7 +37,8 @@ import math
 
 import numpy as np
 
-from .flight import FollowStep, HoldStep, LandStep, Phase, TakeoffStep
+from .flight_state import Phase
+from .flight_steps import FollowStep, HoldStep, LandStep, TakeoffStep
 from .geo import ned_from_global
 from .trajectory import Helix, Line, Path, helix_entry, plan_profile, polyline_path, Trajectory
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from autopilot.control import LqrController, Setpoint, yaw_frame
-from autopilot.flight import FlightLogic, FlightParams, tilted_frame
+from autopilot.flight import FlightConstants, FlightLogic, tilted_frame
 from autopilot.trajectory import RefPoint
 from flight_sim import schedule
 
@@ -58,7 +58,7 @@ def test_thrust_feed_forward_is_a_pure_collective():
 
 
 def test_working_point_is_clamped_to_the_grid_and_slewed():
-    fl = FlightLogic(FlightParams(wp_slew_m_s2=2.0))
+    fl = FlightLogic(FlightConstants(wp_slew_m_s2=2.0))
     rp = lambda v, vz: RefPoint(np.zeros(3), np.array([v, 0.0, -vz]), np.zeros(3), 0.0, 0.0,  # noqa
                                 v, False)
     sp = fl.auto_setpoint(rp(5.0, 3.0))
