@@ -18,7 +18,8 @@ LQR below (:mod:`autopilot.control`) does the rest (paper §3.2)::
                   POSITION flavour: cyclic released → brake along a profile, then hover
         Offboard  guided position/velocity targets (accel-limited reference) or attitude
 
-Who owns what: the steps (:mod:`autopilot.flight_steps`) keep their own progress and
+Who owns what: the steps (:mod:`autopilot.flight_steps`,
+:mod:`autopilot.flight_pilot_steps`) keep their own progress and
 return what they ask for; :class:`FlightLogic` alone changes the reference, the phase
 (only along the arrows of the diagram in :mod:`autopilot.flight_state`, through
 :func:`~autopilot.flight_state.next_phase`), the ground and home.  Its constants are
@@ -46,8 +47,8 @@ from .control import Setpoint, yaw_frame
 from .flight_params import ParamView
 from .flight_state import (FlightConstants, OffboardTarget, Phase, PhaseError, PhaseEvent,
                            Reference, StepOutput, Sticks, VehicleState, next_phase, tilted_frame)
-from .flight_steps import (FollowStage, FollowStep, HoldStep, LandStep, OffboardStep,
-                           OperatorStage, OperatorStep, Step, TakeoffStep)
+from .flight_pilot_steps import OffboardStep, OperatorStage, OperatorStep
+from .flight_steps import FollowStage, FollowStep, HoldStep, LandStep, Step, TakeoffStep
 from .trajectory import (G_M_S2, Line, MotionLimits, Path, ProfileError, RefPoint, SpeedCaps,
                          Trajectory, Zone, change_distance, plan_profile, wrap_pi)
 
