@@ -1,4 +1,8 @@
-"""The flight modes' parameters, under PX4's names so users' habits carry over.
+"""The flight modes' user parameters, under PX4's names so users' habits carry over.
+
+These are what a user sets (PARAM_SET, a .params file) and the flight logic reads as
+``fl.param("NAME")``; its fixed design values are not parameters and live elsewhere
+(:class:`autopilot.flight_state.FlightConstants`, read as ``fl.constants.name``).
 
 One record per parameter (name, default, range, unit, description, integer or
 not): the MAVLink face registers :data:`FLIGHT_PARAMS` in its parameter
@@ -20,6 +24,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class FlightParam:
+    """One user parameter: its PX4 name, default, range [lo, hi], unit and meaning."""
     name: str
     default: float
     lo: float
@@ -119,7 +124,7 @@ DEFAULTS = {p.name: p.default for p in FLIGHT_PARAMS}
 
 
 class ParamView:
-    """Reads flight parameters from the MAVLink face's registry, or the defaults.
+    """Reads the user parameters from the MAVLink face's registry, or the defaults.
 
     ``registry`` is any object with ``get(name)`` (the parameter service);
     a registry that does not know a name (KeyError, or None returned), or a
