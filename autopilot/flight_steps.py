@@ -33,8 +33,8 @@ log = logging.getLogger(__name__)
 
 
 # --- what a step returns --------------------------------------------------------------------
-def hover_output(fl: "FlightLogic", p_ned, heading: float, v_ned=None, climb: float = 0.0
-          ) -> StepOutput:
+def hover_output(fl: "FlightLogic", p_ned, heading: float, v_ned=None,
+                 climb: float = 0.0) -> StepOutput:
     """Hover (or hold) at ``p_ned``, r level at ``heading``; the reference is that point."""
     sp = fl.hover_setpoint(p_ned, heading, v_ned, climb)
     return StepOutput(sp, Reference(sp.p_ref_ned, sp.v_ref_ned.copy(), heading, True))
@@ -47,7 +47,7 @@ def automatic_output(fl: "FlightLogic", rp: RefPoint) -> StepOutput:
 
 
 def operator_output(fl: "FlightLogic", R_ir, z_ref: float, climb: float,
-             v_z_ref: float | None = None) -> StepOutput:
+                    v_z_ref: float | None = None) -> StepOutput:
     """Operator mode with r at ``R_ir``; the reference is only a height (not valid
     horizontally: the next step starts from the estimate)."""
     return StepOutput(fl.operator_setpoint(R_ir, z_ref, climb, v_z_ref),
@@ -71,7 +71,9 @@ class Step:
         self.started = False
 
     def start(self, fl: "FlightLogic", state: VehicleState, ref: Reference) -> StepOutput:
-        """Begin from the reference ``ref``; returns the reference the step starts from."""
+        """Begin from the reference ``ref`` (the last one); the output's ``ref`` is where
+        the step starts (the estimate if ``ref`` is not valid), its ``event`` a phase
+        transition the start asks for (a takeoff, a landing)."""
         return StepOutput(None, ref)
 
     def update(self, fl: "FlightLogic", state: VehicleState, dt: float) -> StepOutput:
