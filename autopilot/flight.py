@@ -118,12 +118,14 @@ class FlightLogic:
         self.ref = out.ref
         if out.ground_z_ned is not None:
             self.ground_z_ned = out.ground_z_ned
-        if out.event is PhaseEvent.DISARM:
-            self.disarm()
-        elif out.event is PhaseEvent.TOUCHDOWN:
-            self.motors_off_on_ground()
-        elif out.event is not None:
-            self._transition(out.event)
+        event = out.event
+        if event is not None:
+            if event is PhaseEvent.DISARM:
+                self.disarm()
+            elif event is PhaseEvent.TOUCHDOWN:
+                self.motors_off_on_ground()
+            else:
+                self._transition(event)
         return out.setpoint
 
     # --- commands ---------------------------------------------------------------------------
@@ -321,7 +323,12 @@ class FlightLogic:
             if step is None or self.phase is Phase.DISARMED:
                 sp = None
                 break
-            sp = self._commit(step.update(self, state, dt))
+            out = step.update(self, state, dt)
+            if out.event is None and out.ground_z_ned is None:
+                self.ref = out.ref                 # _commit's common case, without the call
+                sp = out.setpoint
+            else:
+                sp = self._commit(out)
             if self.phase is Phase.DISARMED or self.step is not step or not step.done:
                 break
             self._advance(state)

@@ -24,6 +24,9 @@ class OperatorStage(enum.Enum):
     HOLD = "hold"
 
 
+_MANUAL, _BRAKE, _HOLD = OperatorStage      # module names: a class lookup costs 80 ns
+
+
 class OperatorStep(Step):
     """The paper's operator mode (§3.2, §4.2): the cyclic stick sets r's pitch and roll,
     the yaw stick r's yaw rate, the throttle a climb rate (centre: hold height, the z
@@ -35,7 +38,7 @@ class OperatorStep(Step):
         super().__init__()
         self.position = position
         self.name = "position" if position else "altitude"
-        self.stage = OperatorStage.MANUAL
+        self.stage = _MANUAL
         self.pitch = self.roll = 0.0
         self.heading = 0.0
         self.z_ref = 0.0
@@ -99,23 +102,26 @@ class OperatorStep(Step):
                 return motors_off(fl, PhaseEvent.TOUCHDOWN)
         else:
             self._down_since = None
-        return self._setpoint(fl, state, dt, sk)._replace(event=event, ground_z_ned=ground)
+        out = self._setpoint(fl, state, dt, sk)
+        if event is not None:
+            out.event, out.ground_z_ned = event, ground
+        return out
 
     def _setpoint(self, fl, state, dt, sk) -> StepOutput:
         t = state.t_s
         released = max(abs(sk.pitch), abs(sk.roll)) <= fl.param("MAN_DEADZONE")
         if self.position and released:
-            if self.stage is OperatorStage.MANUAL:
+            if self.stage is _MANUAL:
                 v_h = np.array([state.v_ned[0], state.v_ned[1], 0.0])
                 p0 = np.array([state.p_ned[0], state.p_ned[1], self.z_ref])
                 self._brake = fl.brake_trajectory(p0, v_h, self.heading, t)
                 self._p_hold = p0
-                self.stage = OperatorStage.BRAKE if self._brake is not None else OperatorStage.HOLD
-            if self.stage is OperatorStage.BRAKE:
+                self.stage = _BRAKE if self._brake is not None else _HOLD
+            if self.stage is _BRAKE:
                 rp = self._brake.sample(t)
                 if rp.done:
                     self._p_hold = rp.p_ned.copy()
-                    self.stage = OperatorStage.HOLD
+                    self.stage = _HOLD
                 else:
                     p = rp.p_ned.copy()
                     p[2] = self.z_ref
@@ -129,8 +135,8 @@ class OperatorStep(Step):
                         climb=self.climb)
             out.setpoint.thrust_ff_m_s2 = self.thrust_ff
             return out
-        if self.stage is not OperatorStage.MANUAL:
-            self.stage = OperatorStage.MANUAL
+        if self.stage is not _MANUAL:
+            self.stage = _MANUAL
             self.pitch = self.roll = 0.0
         tilt_max = math.radians(fl.param("MPC_MAN_TILT_MAX"))
         pitch_cmd, roll_cmd = -sk.pitch * tilt_max, sk.roll * tilt_max
@@ -169,10 +175,10 @@ class OffboardStep(Step):
         return StepOutput(None, ref)
 
     def update(self, fl, state, dt):
+        out = self._fly(fl, state, dt)
         if fl.phase is Phase.ARMED:
-            return self._fly(fl, state, dt)._replace(event=PhaseEvent.LIFT_OFF,
-                                                     ground_z_ned=float(state.p_ned[2]))
-        return self._fly(fl, state, dt)
+            out.event, out.ground_z_ned = PhaseEvent.LIFT_OFF, float(state.p_ned[2])
+        return out
 
     def _fly(self, fl, state, dt):
         tgt = fl.offboard

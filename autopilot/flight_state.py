@@ -31,8 +31,6 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
-
 import numpy as np
 
 from .attitude import yaw_from_quat
@@ -164,7 +162,7 @@ class OffboardTarget:
     t_s: float = -math.inf
 
 
-class StepOutput(NamedTuple):
+class StepOutput:
     """What a step's ``start`` or ``update`` hands the flight logic, which commits it:
 
     - ``setpoint``: this frame's setpoint, None for motors off (always None from ``start``);
@@ -172,11 +170,18 @@ class StepOutput(NamedTuple):
     - ``event``: the phase transition the step asks for, None for none;
     - ``ground_z_ned``: where the ground was found (takeoff, lift-off, touchdown), None:
       unchanged.
+
+    A new one each frame, filled in by the step that returns it (a ``__slots__`` class:
+    one is made every frame, at a third of a NamedTuple's cost).
     """
-    setpoint: Setpoint | None
-    ref: Reference
-    event: PhaseEvent | None = None
-    ground_z_ned: float | None = None
+    __slots__ = ("setpoint", "ref", "event", "ground_z_ned")
+
+    def __init__(self, setpoint: Setpoint | None, ref: Reference,
+                 event: PhaseEvent | None = None, ground_z_ned: float | None = None):
+        self.setpoint = setpoint
+        self.ref = ref
+        self.event = event
+        self.ground_z_ned = ground_z_ned
 
 
 def tilted_frame(heading: float, pitch: float = 0.0, roll: float = 0.0) -> np.ndarray:

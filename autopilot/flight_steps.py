@@ -106,6 +106,11 @@ class FollowStage(enum.Enum):
     END = "end"
 
 
+# the stages under module names: an Enum member read from its class costs 80 ns, and
+# FollowStep.update tests up to four of them every frame
+_INIT, _BRAKE, _PLAN, _TURN, _FOLLOW, _END = FollowStage
+
+
 class FollowStep(Step):
     """Automatic mode along a trajectory built when the step starts.
 
@@ -131,7 +136,7 @@ class FollowStep(Step):
         self.turn_first = turn_first
         self.fixed_heading = fixed_heading
         self.traj: Trajectory | None = None
-        self.stage = FollowStage.INIT
+        self.stage = _INIT
         self._marks_done = 0
         self._turn = None
         self._brake = None
@@ -142,13 +147,13 @@ class FollowStep(Step):
         ref = fl.start_point(state, ref)
         self._brake = fl.brake_trajectory(ref.p_ned.copy(), ref.v_ned.copy(), ref.heading_rad,
                                           state.t_s)
-        self.stage = FollowStage.BRAKE if self._brake is not None else FollowStage.PLAN
+        self.stage = _BRAKE if self._brake is not None else _PLAN
         return StepOutput(None, ref)
 
     def _plan(self, fl, state, p_ref, heading_ref: float) -> None:
         self.traj = self.build(fl, p_ref.copy(), heading_ref, state.t_s)
         if self.traj is None or self.traj.path.length_m < 1e-6:
-            self.stage = FollowStage.END
+            self.stage = _END
             self._hold_heading = heading_ref
             self.traj = None
             return
@@ -157,30 +162,30 @@ class FollowStep(Step):
         target = self.traj.first_heading() if self.fixed_heading is None else self.fixed_heading
         if self.turn_first and abs(wrap_pi(target - heading_ref)) > math.radians(0.5):
             self._turn = _Turn(fl, heading_ref, target, state.t_s)
-            self.stage = FollowStage.TURN
+            self.stage = _TURN
         else:
             self.traj.t_start_s = state.t_s
-            self.stage = FollowStage.FOLLOW
+            self.stage = _FOLLOW
 
     def update(self, fl, state, dt):
         t = state.t_s
         # the point the step stands on: the last reference, then where the brake or the
         # profile ended
         p_ref = fl.ref.p_ned
-        if self.stage is FollowStage.BRAKE:
+        if self.stage is _BRAKE:
             rp = self._brake.sample(t)
             if not rp.done:
                 return automatic_output(fl, rp)
             p_ref = rp.p_ned.copy()
-            self.stage = FollowStage.PLAN
-        if self.stage is FollowStage.PLAN:
+            self.stage = _PLAN
+        if self.stage is _PLAN:
             self._plan(fl, state, p_ref, fl.ref.heading_rad)
-        if self.stage is FollowStage.TURN:
+        if self.stage is _TURN:
             if not self._turn.finished(t):
                 return hover_output(fl, p_ref, self._turn.heading(t))
             self.traj.t_start_s = t
-            self.stage = FollowStage.FOLLOW
-        if self.stage is FollowStage.FOLLOW:
+            self.stage = _FOLLOW
+        if self.stage is _FOLLOW:
             rp = self.traj.sample(t)
             marks = self.traj.path.marks
             while self._marks_done < len(marks) - 1 and rp.s_m >= marks[self._marks_done] - 1e-6:
@@ -189,7 +194,7 @@ class FollowStep(Step):
                 self._marks_done += 1
             if not rp.done:
                 return automatic_output(fl, rp)
-            self.stage = FollowStage.END
+            self.stage = _END
             self._hold_heading = rp.heading_rad
             self._settle_t0 = t
             p_ref = rp.p_ned.copy()
@@ -307,7 +312,9 @@ class TakeoffStep(Step):
 
         self.follow = FollowStep(build, "takeoff", fixed_heading=ref.heading_rad,
                                  turn_first=False, alt_rad_m=0.3, acc_rad_m=math.inf)
-        return self.follow.start(fl, state, ref)._replace(event=event, ground_z_ned=ground)
+        out = self.follow.start(fl, state, ref)
+        out.event, out.ground_z_ned = event, ground
+        return out
 
     def update(self, fl, state, dt):
         out = self.follow.update(fl, state, dt)
@@ -317,7 +324,7 @@ class TakeoffStep(Step):
                 self.on_done()
             self.done = True
             if fl.phase is Phase.TAKEOFF:
-                out = out._replace(event=PhaseEvent.AT_ALTITUDE)
+                out.event = PhaseEvent.AT_ALTITUDE
         return out
 
 
