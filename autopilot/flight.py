@@ -5,8 +5,10 @@ point (speed along h, climb rate) and the reference position/velocity; the
 LQR below (:mod:`autopilot.control`) does the rest (paper §3.2)::
 
     commander ──program (iterator of steps)──▶ FlightLogic ──Setpoint──▶ LqrController
-                                                  │ ▲
-                              step.update(fl, state, dt)  StepOutput(setpoint, ref, event, ground)
+                                                 │      ▲
+                        step.update(fl, state, dt)      StepOutput(setpoint, ref, event, ground)
+                                                 ▼      │
+                                                the step
 
         Hold      hover at a point (paper §4.1), r turned on the spot by a jerk-limited profile
         Path      automatic mode along a Trajectory (paper §4.3): r yawed along the path and
