@@ -363,11 +363,15 @@ class FlightLogic:
         # frame is a step of the reference, not a rate.
         w = np.zeros(3)
         if self._R_prev is not None and dt > 0 and self.constants.feed_tilt_rate:
-            # the rotation vector of W = R_prevᵀ R_ir (small: its skew part), in floats
-            a, b = self._R_prev.tolist(), sp.R_ir.tolist()
-            wx = 0.5 * sum(a[k][2] * b[k][1] - a[k][1] * b[k][2] for k in range(3))
-            wy = 0.5 * sum(a[k][0] * b[k][2] - a[k][2] * b[k][0] for k in range(3))
-            wz = 0.5 * sum(a[k][1] * b[k][0] - a[k][0] * b[k][1] for k in range(3))
+            # the rotation vector of W = R_prevᵀ R_ir (small: its skew part), in floats:
+            # w_x = ½ Σ_k (a_k2 b_k1 − a_k1 b_k2) and its cyclic permutations, row by row
+            (a0, a1, a2), (b0, b1, b2) = self._R_prev.tolist(), sp.R_ir.tolist()
+            wx = 0.5 * ((a0[2] * b0[1] - a0[1] * b0[2]) + (a1[2] * b1[1] - a1[1] * b1[2])
+                        + (a2[2] * b2[1] - a2[1] * b2[2]))
+            wy = 0.5 * ((a0[0] * b0[2] - a0[2] * b0[0]) + (a1[0] * b1[2] - a1[2] * b1[0])
+                        + (a2[0] * b2[2] - a2[2] * b2[0]))
+            wz = 0.5 * ((a0[1] * b0[0] - a0[0] * b0[1]) + (a1[1] * b1[0] - a1[0] * b1[1])
+                        + (a2[1] * b2[0] - a2[0] * b2[1]))
             if math.sqrt(wx * wx + wy * wy + wz * wz) <= self.constants.rate_step_rad:
                 w = np.array((wx / dt, wy / dt, wz / dt))
         elif self._R_prev is not None and dt > 0:
