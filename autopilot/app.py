@@ -145,7 +145,8 @@ class EkfSource:
 class Autopilot:
     """The flight controller on its HIL link."""
 
-    def __init__(self, cfg: AutopilotConfig, schedule, flight_constants: FlightConstants = FlightConstants()):
+    def __init__(self, cfg: AutopilotConfig, schedule,
+                 flight_constants: FlightConstants = FlightConstants()):
         self.cfg = cfg
         self.system_id = 1 + cfg.instance
         self.hil = MavSocket("127.0.0.1", 0, self.system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
