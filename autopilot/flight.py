@@ -73,6 +73,7 @@ class FlightLogic:
         self.constants = constants
         self.param = param if param is not None else ParamView()      # user parameters
         self.phase = Phase.DISARMED
+        self.phase_errors = 0             # refused transitions (defects; see _transition)
         self.setpoint: Setpoint | None = None
         self.step: Step | None = None
         self.program = None
@@ -109,8 +110,16 @@ class FlightLogic:
 
     # --- the phase and the step's output ---------------------------------------------------
     def _transition(self, event: PhaseEvent) -> None:
-        """The one place the phase changes (PhaseError for an arrow the diagram lacks)."""
-        phase = next_phase(self.phase, event)
+        """The one place the phase changes.  An arrow the diagram lacks is a defect of the
+        flight logic: it is logged as an error, counted in ``phase_errors`` and refused (the
+        phase stays), and the vehicle keeps flying; a flight controller that raised here
+        would stop answering the plant and drop the vehicle."""
+        try:
+            phase = next_phase(self.phase, event)
+        except PhaseError as exc:
+            self.phase_errors += 1
+            log.error("flight logic defect, transition refused: %s", exc)
+            return
         if phase is not self.phase:
             log.debug("phase %s --%s--> %s", self.phase.name, event.value, phase.name)
         self.phase = phase

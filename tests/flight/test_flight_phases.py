@@ -54,14 +54,20 @@ class _AsksAtAltitude(Step):
         return StepOutput(fl.hover_setpoint(st.p_ned, 0.0), fl.ref, PhaseEvent.AT_ALTITUDE)
 
 
-def test_a_step_asking_for_an_illegal_transition_fails_loudly():
+def test_a_step_asking_for_an_illegal_transition_is_refused_logged_and_flown_on(caplog):
+    """A defect must not stop the flight controller (the plant would cut the motors): the
+    transition is refused, logged as an error and counted; the vehicle keeps its phase
+    and its hover setpoint."""
     fl = FlightLogic()
     fl.hold(state(p=(0.0, 0.0, -5.0)))          # airborne start: AIRBORNE
     assert fl.phase is Phase.AIRBORNE
     fl.run([_AsksAtAltitude()])
-    with pytest.raises(PhaseError, match="'at_altitude' from phase AIRBORNE"):
-        fl.update(state(0.004, p=(0.0, 0.0, -5.0)), 0.004)
+    with caplog.at_level("ERROR", logger="autopilot.flight"):
+        sp = fl.update(state(0.004, p=(0.0, 0.0, -5.0)), 0.004)
     assert fl.phase is Phase.AIRBORNE            # unchanged by the refused transition
+    assert fl.phase_errors == 1
+    assert sp is not None                        # still flying the step's setpoint
+    assert any("'at_altitude' from phase AIRBORNE" in r.getMessage() for r in caplog.records)
 
 
 def test_a_step_returns_its_reference_and_leaves_the_flight_logics_alone():
