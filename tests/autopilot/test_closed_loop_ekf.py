@@ -191,14 +191,15 @@ def test_every_reported_altitude_agrees_with_the_estimate(ekf_climbs):
     # the origin (home's altitude plus its depth in the local frame) stays put
     origin_alt = homes[0][1].altitude * 1e-3 + homes[0][1].z
     assert all(abs(m.altitude * 1e-3 + m.z - origin_alt) < 2e-3 for _, m in homes)
-    # home moved once before the landing, at arming, to where the estimate stood then (mm
-    # rounding); after the landing, disarmed, it may follow an estimate that moved on by
-    # more than 1 m (0.5 m vertically), PX4's rule
+    # home follows the vehicle only while it is disarmed on the ground (PX4: when the
+    # estimate has moved on by more than 1 m, 0.5 m vertically: the EKF's horizontal
+    # estimate wanders with the GPS on the ground) and moves to where the vehicle stands
+    # at arming; in the air it stays put
     t_arm, t_land = f["t_start"], f["t_land"]
-    zs = sorted({round(m.z, 3) for ts, m in homes if ts < t_land})
-    assert len(zs) <= 2, zs
-    after = [m for ts, m in homes if t_arm + 0.1 < ts < t_land]
-    assert after, "no HOME_POSITION after arming"
+    flying = [m for ts, m in homes if t_arm + 0.1 < ts < t_land]
+    assert flying, "no HOME_POSITION in flight"
+    assert len({(m.latitude, m.longitude, m.altitude) for m in flying}) == 1
+    after = flying
     z_arm = float(_estimate_at(ctl, np.array([t_arm]), "p_d_m")[0])
     assert abs(after[-1].z - z_arm) <= 0.02, (after[-1].z, z_arm)
     seen = set()
