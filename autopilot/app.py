@@ -42,6 +42,7 @@ from .control_log import ControlLog
 from .rotor_filter import RotorSpeedFilter
 from .sensor_failures import SensorFailures
 from .flight import FlightLogic, FlightParams, Phase, VehicleState
+from .flight_params import ParamView
 from .mavlink_io import ActuatorPacker, MavSocket
 
 log = logging.getLogger(__name__)
@@ -153,7 +154,9 @@ class Autopilot:
         self._actuators = ActuatorPacker(self.hil)
         self.plant_addr = (cfg.plant_host, cfg.plant_port + cfg.instance)
         self.controller = LqrController(schedule)
-        self.flight = FlightLogic(flight_params)
+        # the user parameters (defaults until the MAVLink face installs its registry), read by
+        # the flight logic and the Commander alike
+        self.flight = FlightLogic(flight_params, param=ParamView())
         # the land detector's thrust reference: ΣΩ² at the hover trim (V = 0, V_z = 0)
         i_v = int(np.argmin(np.abs(schedule.speeds)))
         i_z = int(np.argmin(np.abs(schedule.climbs)))
@@ -189,13 +192,32 @@ class Autopilot:
         self._battery_exact = False
         self.sensor_failures = SensorFailures()   # as the plant reports them (SIM_FAIL)
         self._reset_counts: tuple[int, int] | None = None   # the EKF's position resets
-        self.commander = Commander(self)
+        self.commander = Commander(self, self.flight.param)
+        # listeners on the HIL link (the MAVLink face's tap): see hil_datagram
+        self.hil_listeners: list = []
         self.log = ControlLog(cfg.run_dir / "control.npy") if cfg.run_dir else None
 
     def stop(self, *_args) -> None:
         self.running = False
 
     # --- frame handling ------------------------------------------------------------------
+    def add_hil_listener(self, listener) -> None:
+        """``listener.accepts(addr)`` is asked before each datagram from the HIL link is
+        handled (False drops it: the MAVLink face keeps strangers off the HIL port) and
+        ``listener.on_hil(msgs)`` gets its messages after (what the face reports and routes;
+        see :class:`autopilot.vehicle_api.HilListener`)."""
+        self.hil_listeners.append(listener)
+
+    def hil_datagram(self, msgs, addr) -> None:
+        """One datagram from the HIL link: the listeners' gate, :meth:`handle`, the listeners."""
+        listeners = self.hil_listeners
+        for listener in listeners:
+            if not listener.accepts(addr):
+                return
+        self.handle(msgs, addr)
+        for listener in listeners:
+            listener.on_hil(msgs)
+
     def handle(self, msgs, addr) -> None:
         for m in msgs:
             kind = m.get_type()
@@ -406,7 +428,7 @@ class Autopilot:
         """Serve the HIL link (and any extra sockets with their handlers) until stopped."""
         hello_at = -math.inf
         socks = [self.hil] + [s for s, _ in extra_sockets]
-        handlers = {self.hil.fileno(): self.handle}
+        handlers = {self.hil.fileno(): self.hil_datagram}
         handlers.update({s.fileno(): h for s, h in extra_sockets})
         by_fd = {s.fileno(): s for s in socks}
         while self.running:

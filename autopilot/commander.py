@@ -55,12 +55,14 @@ OPERATOR_MODES = (FlightMode.ALTITUDE, FlightMode.POSITION)
 class Commander:
     """Mode management, commands and failsafes on top of an :class:`autopilot.app.Autopilot`."""
 
-    def __init__(self, autopilot, params=None):
+    def __init__(self, autopilot, params: ParamView | None = None):
+        """``params``: the user parameters, the same view the flight logic reads (default:
+        ``autopilot.flight.param``); the MAVLink face installs its registry behind it with
+        :meth:`use_parameters`."""
         self.ap = autopilot
         self.flight = autopilot.flight
         self.missions = MissionStore()
-        self._params = ParamView(params)
-        self.flight.param = self._params
+        self._params = params if params is not None else autopilot.flight.param
         self.mode = FlightMode.HOLD
         self.announcements: deque = deque(maxlen=64)     # (severity, text)
         self.origin = None                # (lat_deg, lon_deg, alt_m) of the NED origin
@@ -83,8 +85,9 @@ class Commander:
         """The parameter registry (MAVLink face); ``get(name)``; None: defaults."""
         return self._params.registry
 
-    @params.setter
-    def params(self, registry) -> None:
+    def use_parameters(self, registry) -> None:
+        """Read the user parameters from ``registry`` (the MAVLink face's, which it builds
+        after the vehicle), for the Commander and the flight logic alike."""
         self._params.registry = registry
 
     def param(self, name: str) -> float:

@@ -73,17 +73,17 @@ def run(seconds: float, speed: float, with_face: bool):
         face = GcsFace(ap, GcsConfig(instance=0, gcs_local_port=0, api_local_port=0,
                                      gcs_remote_port=9, api_remote_port=9,
                                      persist_params=False))
-    handler = ap.handle                     # the tap, when the face is attached
+    handler = ap.hil_datagram               # Autopilot.run's: the listeners around handle
     frames = plant_frames(int(seconds * 250))
     t_handle, t_idle, t_inner = [], [], []
     if face is not None:                    # time the autopilot's own handler inside the tap
-        bare = face.tap.inner
+        bare = ap.handle
 
         def timed(msgs, addr):
             a = time.perf_counter()
             bare(msgs, addr)
             t_inner.append(time.perf_counter() - a)
-        face.tap.inner = timed
+        ap.handle = timed                   # hil_datagram calls self.handle
     period = 0.004 / speed
     t0 = time.perf_counter()
     for k, data in enumerate(frames):

@@ -35,6 +35,8 @@ __all__ = ["GcsConfig", "GcsFace", "attach"]
 def attach(ap, args) -> GcsFace:
     """The face for ``ap``, configured by ``quadsitl autopilot``'s options."""
     from .signing import load_key
+    # getattr on the command line's options (not the vehicle): a caller's own Namespace may
+    # leave out the face's options, which then take GcsConfig's defaults
     gcs_port = getattr(args, "gcs_port", None) or 14550
     if not 1 <= gcs_port <= 65535:
         raise ValueError(f"--gcs-port {gcs_port}: a UDP port is 1..65535")

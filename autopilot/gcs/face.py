@@ -8,8 +8,8 @@
                                              Router --> CommandService --+
                                                |    --> ParamService     |
                  plant <-- HIL socket <--------+    --> MissionService   +--> Commander
-                 plant --> Autopilot.handle         --> ModesService     |   (vehicle_api)
-                              `-> HilTap --> Router --> GuidedService ---+
+                 plant --> Autopilot.hil_datagram   --> ModesService     |   (vehicle_api
+                              `-> HilTap --> Router --> GuidedService ---+    .CommanderApi)
                                                |    --> LinkMonitor, TIMESYNC
                                                v
                                      ground stations (forwarded)
@@ -20,8 +20,14 @@
 
 Hooked into :meth:`autopilot.app.Autopilot.run` through its ``extra_sockets``
 (the two ground-station links, each with its handler) and ``on_idle``; the
-HIL link is tapped by wrapping ``Autopilot.handle`` (:class:`.router.HilTap`),
-so app.py is unchanged.  Nothing here runs per control frame except that tap.
+HIL link is tapped by a listener on the Autopilot's list
+(:meth:`~autopilot.app.Autopilot.add_hil_listener`, :class:`.router.HilTap`).
+Nothing here runs per control frame except that tap.
+
+The face asks the vehicle only what :mod:`autopilot.vehicle_api`'s Protocols
+name: the Autopilot as a :class:`~autopilot.vehicle_api.VehicleHost`, its
+Commander as a :class:`~autopilot.vehicle_api.CommanderApi`, both given to the
+constructor; every service gets what it uses as constructor arguments.
 """
 
 from __future__ import annotations
@@ -35,7 +41,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import all as mavlink
 
-from ..vehicle_api import FlightMode, Outcome, Result
+from ..vehicle_api import CommanderApi, FlightMode, Outcome, Result, VehicleHost
 from .clock import WallClock
 from .commands import BadParam, CommandService, PlantCommand
 from .guided import GuidedService
@@ -102,11 +108,12 @@ def _encode_version(text: str) -> int:
 class GcsFace:
     """Everything the autopilot says to and hears from ground stations."""
 
-    def __init__(self, ap, cfg: GcsConfig = GcsConfig(), clock=None):
+    def __init__(self, ap: VehicleHost, cfg: GcsConfig = GcsConfig(), clock=None):
         self.ap = ap
         self.cfg = cfg
         self.clock = clock or WallClock()
-        self.commander = cm = ap.commander
+        self.commander: CommanderApi = ap.commander
+        cm = self.commander
         self.system_id = ap.system_id
         self.identity = Identity(cfg.identity)
         self.mav = new_mav(self.system_id, COMPONENT_ID)      # encoder for every service
@@ -134,7 +141,7 @@ class GcsFace:
         self.router.link_indices = tuple(link.index for link in self.links)
         self.stats = {"handler_errors": 0, "from_self": 0, "ignored": 0, "signing_setup": 0}
 
-        # Parameters: the registry the flight logic reads as commander.params.
+        # Parameters: the registry the Commander and the flight logic read.
         path = params_path(i, cfg.state_dir) if cfg.persist_params else None
         counters = {
             "QS_RX_BAD": (ParamSpec("QS_RX_BAD", INT32, 0, 0, 2 ** 31 - 1, "",
@@ -156,7 +163,7 @@ class GcsFace:
         self._notices = [f"Params: {text}" for text in self.params.problems]
         self._notices_due = bool(self._notices)
         ap.notices.extend(self._notices)
-        cm.params = self.params
+        cm.use_parameters(self.params)
         self._sync_params()
         self.params.on_change(lambda name, value: self._sync_params())
 
@@ -164,23 +171,19 @@ class GcsFace:
         self.commands = CommandService(self.clock, self, self.mav)
         self.param_service = ParamService(self.params, self, self.identity.param_bytewise, self.mav)
         self.missions = MissionService(cm.missions, self.clock, self, self.mav,
-                                       getattr(cm, "mission_commands", None))
-        self.missions.mission_state_fn = self._mission_state
+                                       mission_state=cm.mission_state)
         self.modes = ModesService(self.identity, cm, self, self.mav)
-        self.monitor = LinkMonitor(self.clock, self.params, cm, self.statustext)
-        cm.link_status = self.monitor
+        self.monitor = LinkMonitor(self.clock, self.params, cm)
         self.guided = GuidedService(cm, ap, self.monitor)
         self.hil_cache = HilCache()
         self.view = VehicleView(ap, cm, self.identity, self.mav, self.hil_cache, self.clock,
-                                self.params)
-        self.view.modes = self.modes
-        self.view.missions = self.missions
-        self.view.version = self.autopilot_version
-        self.view.comm_errors = self._comm_errors
+                                self.params, modes=self.modes, missions=self.missions,
+                                version=self.autopilot_version, comm_errors=self._comm_errors)
         self.telemetry = TelemetryService(self.clock, self, self.view,
                                           {link.index: link.kind for link in self.links})
-        self.tap = HilTap(ap, self.hil_cache, self._from_plant, self.router.hil_components,
-                          self.clock)
+        self.tap = HilTap(ap.plant_addr, self.hil_cache, self._from_plant,
+                          self.router.hil_components, self.clock)
+        ap.add_hil_listener(self.tap)
         self._plant_commands: dict[int, PlantCommand] = {}
         self._next_slow = -math.inf
         self._statustext_id = 0
@@ -424,17 +427,6 @@ class GcsFace:
     def _sync_params(self) -> None:
         self.commander.battery_min_v = float(self.params.get("QS_ARM_VBAT_MIN"))
 
-    def _mission_state(self):
-        fn = getattr(self.commander, "mission_state", None)
-        if callable(fn):
-            return fn()
-        n = len(self.commander.missions.mission)
-        if n == 0:
-            return M.MISSION_STATE_NO_MISSION, 0
-        in_mission = self.commander.mode is FlightMode.MISSION
-        return (M.MISSION_STATE_ACTIVE if in_mission else M.MISSION_STATE_NOT_STARTED,
-                1 if in_mission else 2)
-
     def _comm_errors(self):
         c = [l.counters for l in self.links]
         datagrams = sum(x.datagrams for x in c)
@@ -443,17 +435,14 @@ class GcsFace:
 
     # --- AUTOPILOT_VERSION -------------------------------------------------------------------
     def capabilities(self) -> int:
-        cm = self.commander
-        caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        # offboard setpoints are part of the vehicle's contract (vehicle_api.GuidedInputs)
+        return (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-                | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION | self.identity.param_capability)
-        if callable(getattr(cm, "set_position_target", None)):
-            caps |= (M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                     | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT)
-        if callable(getattr(cm, "set_attitude_target", None)):
-            caps |= M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-        return caps
+                | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION | self.identity.param_capability
+                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
 
     def uid(self) -> tuple[int, list]:
         digest = hashlib.sha256(f"quadsitl instance {self.cfg.instance}".encode()).digest()
@@ -476,7 +465,7 @@ class GcsFace:
         reg(M.MAV_CMD_COMPONENT_ARM_DISARM, self._cmd_arm)
         reg(M.MAV_CMD_NAV_TAKEOFF, self._cmd_takeoff)
         reg(M.MAV_CMD_NAV_LAND, lambda c: self._report(cm.land()))
-        reg(M.MAV_CMD_NAV_RETURN_TO_LAUNCH, lambda c: self._report(self._return()))
+        reg(M.MAV_CMD_NAV_RETURN_TO_LAUNCH, lambda c: self._report(cm.return_to_launch()))
         reg(M.MAV_CMD_DO_SET_MODE, lambda c: self._report(self.modes.do_set_mode(c)))
         reg(M.MAV_CMD_DO_SET_STANDARD_MODE,
             lambda c: self._report(self.modes.do_set_standard_mode(c)))
@@ -523,10 +512,6 @@ class GcsFace:
                     f"(param7 is AMSL; NaN: MIS_TAKEOFF_ALT)")))
         return self._report(cm.takeoff(alt_rel))
 
-    def _return(self):
-        fn = getattr(self.commander, "return_to_launch", None)
-        return fn() if callable(fn) else self.modes.enter(FlightMode.RETURN)
-
     def _cmd_mission_start(self, c):
         n = len(self.commander.missions.mission)
         if n == 0:
@@ -536,8 +521,7 @@ class GcsFace:
             ok, reason = self.missions.set_current(c.integer(1, 0, n - 1))
             if not ok:
                 return self._report(Outcome(Result.DENIED, reason))
-        fn = getattr(self.commander, "start_mission", None)
-        return self._report(fn() if callable(fn) else self.modes.enter(FlightMode.MISSION))
+        return self._report(self.commander.start_mission())
 
     def _cmd_pause_continue(self, c):
         if c.integer(1, 0, 1) == 0:
@@ -549,21 +533,16 @@ class GcsFace:
         return Outcome(Result.ACCEPTED) if ok else self._report(Outcome(Result.DENIED, reason))
 
     def _cmd_change_speed(self, c):
-        fn = getattr(self.commander, "change_speed", None)
-        if not callable(fn):
-            return Outcome(Result.UNSUPPORTED, "change speed not available")
         speed = c.finite(2, -2.0, 100.0)
-        return self._report(fn(None if speed < 0 else speed) or cmds_outcome_none())
+        return self._report(self.commander.change_speed(None if speed < 0 else speed)
+                            or cmds_outcome_none())
 
     def _cmd_set_home(self, c):
-        fn = getattr(self.commander, "set_home", None)
-        if not callable(fn):
-            return Outcome(Result.UNSUPPORTED, "set home not available")
         use_current = c.integer(1, 0, 1) == 1
         lat, lon, alt = (None, None, None) if use_current else c.position()
         if not use_current and None in (lat, lon, alt):
             raise BadParam("set home needs latitude, longitude and altitude")
-        return self._report(fn(lat, lon, alt) or cmds_outcome_none())
+        return self._report(self.commander.set_home(lat, lon, alt) or cmds_outcome_none())
 
     def _cmd_set_interval(self, c):
         mid = c.integer(1, 0, 2 ** 24 - 1)
@@ -646,13 +625,10 @@ class GcsFace:
         return Outcome(Result.ACCEPTED), lambda: self.reply(c.src, msg)
 
     def _cmd_fence_enable(self, c):
-        fn = getattr(self.commander, "fence_enable", None)
-        if not callable(fn):
-            return Outcome(Result.UNSUPPORTED, "geofence not available")
         action = c.integer(1, 0, 2)
         if action == 2:
             return Outcome(Result.UNSUPPORTED, "disable floor only: not supported")
-        return self._report(fn(bool(action)))
+        return self._report(self.commander.fence_enable(bool(action)))
 
     def _deny_as(self, component: int, m, src) -> None:
         """COMMAND_ACK DENIED in the name of the plant's ``component`` (we route for it)."""

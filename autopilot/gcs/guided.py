@@ -2,7 +2,9 @@
 
 MANUAL_CONTROL, SET_POSITION_TARGET_LOCAL_NED, SET_POSITION_TARGET_GLOBAL_INT
 and SET_ATTITUDE_TARGET are decoded here at the wire (frames, type masks,
-finiteness) and handed to the Commander when it has the method:
+finiteness) and handed to the Commander
+(:class:`autopilot.vehicle_api.GuidedInputs`, and ``reposition`` of
+:class:`autopilot.vehicle_api.VehicleCommands`):
 
 - ``manual_control(x, y, z, r)``: MAVLink's axes as sent (x, y, r in
   [-1000, 1000], z 0..1000);
@@ -17,9 +19,8 @@ finiteness) and handed to the Commander when it has the method:
 - ``reposition(lat_deg, lon_deg, alt_m, yaw, relative_alt)`` for
   MAV_CMD_DO_REPOSITION (NaN keeps the current coordinate).
 
-These messages have no acknowledgement: one the Commander cannot take
-(no such method, or a refusal), or with a non-finite value in a field its
-type mask uses, is dropped and counted.
+These messages have no acknowledgement: one the Commander refuses, or with
+a non-finite value in a field its type mask uses, is dropped and counted.
 
 Freshness: the Commander times the loss of sticks and setpoints
 (COM_RC_LOSS_T, COM_OF_LOSS_T) on the plant's clock, which in lockstep may
@@ -37,7 +38,7 @@ import math
 
 from pymavlink.dialects.v20 import all as mavlink
 
-from ..vehicle_api import Outcome, Result
+from ..vehicle_api import CommanderApi, Outcome, VehicleHost
 
 log = logging.getLogger(__name__)
 
@@ -73,38 +74,32 @@ def _scalar(value, ignored: bool):
 
 
 class GuidedService:
-    def __init__(self, commander, ap, monitor):
+    def __init__(self, commander: CommanderApi, ap: VehicleHost, monitor):
         self.commander = commander
-        self.ap = ap
+        self.ap = ap                     # its estimate: offset and body frames
         self.monitor = monitor
         self.accepted = 0
         self.dropped = 0
-        self._last = {}                  # kind -> (method name, args) of the last accepted
+        self._last = {}                  # kind -> (Commander method, args) of the last accepted
 
-    def _call(self, kind: str, name: str, *args) -> bool:
-        fn = getattr(self.commander, name, None)
-        if not callable(fn):
-            self.dropped += 1
-            return False
+    def _call(self, kind: str, fn, *args) -> bool:
         out = fn(*args)
         if isinstance(out, Outcome) and not out.ok:
             self.dropped += 1
             return False
         self.accepted += 1
-        self._last[kind] = (name, args)
+        self._last[kind] = (fn, args)
         return True
 
     def refresh(self) -> None:
         """Re-send the last sticks and setpoint while they are fresh on the wall clock."""
-        for kind, (name, args) in list(self._last.items()):
+        for kind, (fn, args) in list(self._last.items()):
             monitor_kind = "manual_control" if kind == "sticks" else "offboard"
             age = self.monitor.seconds_since(monitor_kind)
             if age is None or age > self.monitor.timeout(monitor_kind):
                 del self._last[kind]
                 continue
-            fn = getattr(self.commander, name, None)
-            if callable(fn):
-                fn(*args)
+            fn(*args)
 
     # --- sticks ----------------------------------------------------------------------------
     def manual_control(self, msg) -> None:
@@ -112,7 +107,7 @@ class GuidedService:
         if any(a == INT16_MAX or not -1000 <= a <= 1000 for a in axes):
             self.dropped += 1          # INT16_MAX: axis invalid/unused (spec)
             return
-        if self._call("sticks", "manual_control", *axes):
+        if self._call("sticks", self.commander.manual_control, *axes):
             self.monitor.on_manual_control()
 
     # --- offboard setpoints ----------------------------------------------------------------
@@ -144,7 +139,7 @@ class GuidedService:
                     v = (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
             if p is not None:
                 p = tuple(float(st.p_ned[k]) + p[k] for k in range(3))
-        if self._call("offboard", "set_position_target", p, v, yaw, yaw_rate):
+        if self._call("offboard", self.commander.set_position_target, p, v, yaw, yaw_rate):
             self.monitor.on_offboard()
 
     def position_target_global(self, msg) -> None:
@@ -161,13 +156,14 @@ class GuidedService:
             self.dropped += 1
             return
         if p is None:
-            ok = self._call("offboard", "set_position_target", None, v, yaw, yaw_rate)
+            ok = self._call("offboard", self.commander.set_position_target, None, v, yaw,
+                            yaw_rate)
         else:
             if not (-90.0 <= p[0] <= 90.0 and -180.0 <= p[1] <= 180.0):
                 self.dropped += 1
                 return
-            ok = self._call("offboard", "set_global_position_target", p[0], p[1], p[2], v, yaw,
-                            yaw_rate, frame in _RELATIVE)
+            ok = self._call("offboard", self.commander.set_global_position_target, p[0], p[1],
+                            p[2], v, yaw, yaw_rate, frame in _RELATIVE)
         if ok:
             self.monitor.on_offboard()
 
@@ -186,18 +182,16 @@ class GuidedService:
         if q is None or (thrust is not None and not 0.0 <= thrust <= 1.0):
             self.dropped += 1           # the flight logic flies attitudes, not rates alone
             return
-        if self._call("offboard", "set_attitude_target", q, rates,
+        if self._call("offboard", self.commander.set_attitude_target, q, rates,
                       0.5 if thrust is None else thrust):
             self.monitor.on_offboard()
 
     # --- MAV_CMD_DO_REPOSITION -------------------------------------------------------------
     def reposition(self, cmd) -> Outcome:
-        fn = getattr(self.commander, "reposition", None)
-        if not callable(fn):
-            return Outcome(Result.UNSUPPORTED, "reposition not available")
         yaw = cmd.optional(4, -4 * math.pi, 4 * math.pi)
         lat, lon, alt = cmd.position()
         relative = cmd.is_int and cmd.frame in _RELATIVE
         nan = math.nan
-        return fn(nan if lat is None else lat, nan if lon is None else lon,
-                  nan if alt is None else alt, yaw, relative)
+        return self.commander.reposition(nan if lat is None else lat,
+                                         nan if lon is None else lon,
+                                         nan if alt is None else alt, yaw, relative)

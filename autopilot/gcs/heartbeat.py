@@ -17,11 +17,11 @@
   on every slow tick of the face (the Commander times COM_DL_LOSS_T on the
   plant's clock, which may run 20 times faster than the 1 Hz heartbeats it
   would otherwise see); ``lost=True`` when the wall-clock time-out expires.
-  The link's states are :mod:`autopilot.datalink`'s.
-  A Commander without ``gcs_link`` gets ``on_datalink_lost()`` /
-  ``on_datalink_regained()`` if it has them, and the face announces the event.
-  These time-outs are on the wall clock because the senders' rates are (see
-  :mod:`.clock`).
+  The link's states are :mod:`autopilot.datalink`'s
+  (:class:`autopilot.vehicle_api.DatalinkReports`).  The Commander's failsafes
+  act on the losses and announce them; the monitor itself only logs them and
+  keeps :attr:`LinkMonitor.events`.  These time-outs are on the wall clock
+  because the senders' rates are (see :mod:`.clock`).
 - :func:`timesync_reply`: a TIMESYNC request (``tc1 == 0``) is answered with
   our time in ``tc1`` (the plant's simulated time in ns, the clock of every
   timestamp we send, as PX4 SITL does in lockstep) and the request's ``ts1``.
@@ -32,6 +32,8 @@ from __future__ import annotations
 import logging
 
 from pymavlink.dialects.v20 import all as mavlink
+
+from ..vehicle_api import DatalinkReports
 
 log = logging.getLogger(__name__)
 
@@ -51,11 +53,10 @@ class LinkMonitor:
 
     KINDS = ("datalink", "manual_control", "offboard")
 
-    def __init__(self, clock, params, commander=None, announce=None):
+    def __init__(self, clock, params, commander: DatalinkReports):
         self.clock = clock
         self.params = params
         self.commander = commander
-        self.announce = announce or (lambda sev, text: None)
         self.gcs_seen: dict[tuple, float] = {}         # (sysid, compid) -> wall time
         self._last = {k: None for k in self.KINDS}     # wall time of the last message
         self._lost = {k: False for k in self.KINDS}
@@ -72,15 +73,13 @@ class LinkMonitor:
 
     def _tell_commander(self, seen: bool = False, lost: bool = False,
                         keepalive: bool = False) -> None:
-        fn = getattr(self.commander, "gcs_link", None)
-        if callable(fn):
-            try:
-                if keepalive:
-                    fn(seen, lost, keepalive=True)
-                else:
-                    fn(seen, lost)
-            except Exception:                    # noqa: BLE001
-                log.exception("commander.gcs_link failed")
+        try:
+            if keepalive:
+                self.commander.gcs_link(seen, lost, keepalive=True)
+            else:
+                self.commander.gcs_link(seen, lost)
+        except Exception:                        # noqa: BLE001 - the face must keep running
+            log.exception("commander.gcs_link failed")
 
     def on_manual_control(self) -> None:
         self._heard("manual_control", self.clock())
@@ -132,25 +131,11 @@ class LinkMonitor:
         text = {"datalink": "Ground station link", "manual_control": "Manual control",
                 "offboard": "Offboard setpoints"}[kind]
         log.warning("%s %s (wall clock)", text, what)
-        if callable(getattr(self.commander, "gcs_link", None)):
-            # The Commander's failsafes act on it and announce it themselves.
-            if kind == "datalink" and what == "lost":
-                self._tell_commander(lost=True)
-            return
-        if what == "lost":
-            self.announce(mavlink.MAV_SEVERITY_CRITICAL,
-                          f"Failsafe: {text.lower()} lost ({self._timeout(kind):g} s)")
-        else:
-            self.announce(mavlink.MAV_SEVERITY_INFO, f"{text} regained")
-        hook = {"datalink": ("on_datalink_lost", "on_datalink_regained"),
-                "manual_control": ("on_manual_control_lost", "on_manual_control_regained"),
-                "offboard": ("on_offboard_lost", "on_offboard_regained")}[kind]
-        fn = getattr(self.commander, hook[0 if what == "lost" else 1], None)
-        if callable(fn):
-            try:
-                fn()
-            except Exception:                    # noqa: BLE001 - the face must keep running
-                log.exception("commander.%s failed", hook[0 if what == "lost" else 1])
+        # The Commander's failsafes act on the losses and announce them themselves: it times
+        # the sticks and setpoints on the plant's clock (guided.py keeps them fresh while
+        # they are fresh here) and is told of the ground-station link's loss.
+        if kind == "datalink" and what == "lost":
+            self._tell_commander(lost=True)
 
 
 def timesync_reply(mav, msg, now_ns: int):

@@ -35,10 +35,11 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 from pymavlink.dialects.v20 import all as mavlink
 
-from ..vehicle_api import MissionItem, MissionType
+from ..vehicle_api import MissionItem, MissionStore, MissionType
 
 log = logging.getLogger(__name__)
 
@@ -57,8 +58,7 @@ SUPPORTED_FRAMES = GLOBAL_FRAMES | {M.MAV_FRAME_MISSION}
 _INT_FRAME = {M.MAV_FRAME_GLOBAL: M.MAV_FRAME_GLOBAL_INT,
               M.MAV_FRAME_GLOBAL_RELATIVE_ALT: M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 
-# Mission items the flight logic is offered by default (it may publish its own set as
-# ``commander.mission_commands``).
+# Mission items the flight logic flies (autopilot.mission), accepted in an upload.
 DEFAULT_MISSION_COMMANDS = frozenset({
     M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_NAV_LOITER_TURNS,
     M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_NAV_LAND,
@@ -93,7 +93,12 @@ class _Download:
 
 
 class MissionService:
-    def __init__(self, store, clock, out, mav, commands=None):
+    def __init__(self, store: MissionStore, clock, out, mav, commands=None,
+                 mission_state: Callable[[], tuple[int, int]] | None = None):
+        """``commands``: the mission items accepted (default :data:`DEFAULT_MISSION_COMMANDS`);
+        ``mission_state``: () -> (MISSION_STATE, mission mode) for MISSION_CURRENT (the
+        vehicle's :meth:`~autopilot.vehicle_api.MissionHost.mission_state`; None: no
+        mission or not started, as the list alone tells)."""
         self.store = store
         self.clock = clock
         self.out = out
@@ -102,7 +107,7 @@ class MissionService:
         self.upload: _Upload | None = None
         self._last_upload = None             # (src, kind, count, result, t_s): re-ACK
         self._downloads: dict[tuple, _Download] = {}
-        self.mission_state_fn = None         # () -> (mission_state, mission_mode) or None
+        self.mission_state_fn = mission_state
         self.rejected_uploads = 0
         self.timeouts = 0
         store.on_current.append(self._on_current)

@@ -13,13 +13,10 @@ https://mavlink.io/en/services/standard_modes.html:
   as the spec asks), MAV_CMD_DO_SET_MODE and SET_MODE in the identity's
   ``custom_mode`` encoding.
 
-A mode is entered through ``commander.set_mode(FlightMode)``; where that
-answers UNSUPPORTED the specific Commander method is tried when it exists
-(``start_mission()`` for MISSION, ``return_to_launch()`` for RETURN).  The
-modes the Commander can enter are ``commander.supported_modes`` when it
-publishes them, else HOLD, LAND, TAKEOFF plus each mode whose method exists
-(MISSION: start_mission, RETURN: return_to_launch, ALTITUDE/POSITION:
-manual_control, OFFBOARD: set_position_target).
+A mode is entered through ``commander.set_mode(FlightMode)``, which handles
+every mode (:class:`autopilot.vehicle_api.VehicleCommands`); the modes the
+Commander can enter are its ``supported_modes``
+(:class:`autopilot.vehicle_api.VehicleStatus`).
 """
 
 from __future__ import annotations
@@ -29,18 +26,14 @@ import logging
 
 from pymavlink.dialects.v20 import all as mavlink
 
-from ..vehicle_api import FlightMode, Outcome, Result
+from ..vehicle_api import CommanderApi, FlightMode, Outcome, Result
 from .identity import MODE_FROM_STANDARD, MODE_NAME, MODE_ORDER, STANDARD_MODE, Identity
 
 log = logging.getLogger(__name__)
 
-_METHOD_FOR_MODE = {FlightMode.MISSION: "start_mission", FlightMode.RETURN: "return_to_launch",
-                    FlightMode.ALTITUDE: "manual_control", FlightMode.POSITION: "manual_control",
-                    FlightMode.OFFBOARD: "set_position_target"}
-
 
 class ModesService:
-    def __init__(self, identity: Identity, commander, out, mav):
+    def __init__(self, identity: Identity, commander: CommanderApi, out, mav):
         self.identity = identity
         self.commander = commander
         self.out = out
@@ -51,15 +44,8 @@ class ModesService:
 
     # --- which modes ---------------------------------------------------------------------
     def selectable(self) -> list[FlightMode]:
-        published = getattr(self.commander, "supported_modes", None)
-        if published is not None:
-            return [m for m in MODE_ORDER if m in set(published)]
-        out = []
-        for mode in MODE_ORDER:
-            method = _METHOD_FOR_MODE.get(mode)
-            if method is None or callable(getattr(self.commander, method, None)):
-                out.append(mode)
-        return out
+        published = set(self.commander.supported_modes)
+        return [m for m in MODE_ORDER if m in published]
 
     def _refresh_seq(self) -> int:
         sel = tuple(m.value for m in self.selectable())
@@ -98,15 +84,7 @@ class ModesService:
     def enter(self, mode: FlightMode) -> Outcome:
         """Ask the Commander for ``mode``; the outcome it gives."""
         self.intended = mode
-        cm = self.commander
-        out = cm.set_mode(mode)
-        if out.result is Result.UNSUPPORTED:
-            method = {FlightMode.MISSION: "start_mission",
-                      FlightMode.RETURN: "return_to_launch"}.get(mode)
-            fn = getattr(cm, method, None) if method else None
-            if callable(fn):
-                out = fn()
-        return out
+        return self.commander.set_mode(mode)
 
     def do_set_mode(self, cmd) -> Outcome:
         """MAV_CMD_DO_SET_MODE: param1 base mode, param2 custom (main) mode, param3 sub mode."""

@@ -70,6 +70,7 @@ def target_of(msg):
     ts, tc = fields
     if ts is None:
         return None
+    # the message's own fields, named by its class (not the vehicle)
     return getattr(msg, ts), (getattr(msg, tc) if tc else None)
 
 
@@ -142,39 +143,38 @@ class Router:
 
 
 class HilTap:
-    """Wraps ``Autopilot.handle`` (the HIL link's handler) without changing app.py.
+    """The MAVLink face's listener on the HIL link (:meth:`autopilot.app.Autopilot.add_hil_listener`).
 
     Per datagram from the plant it (1) drops datagrams that do not come from the
-    plant's address (anyone can send to the autopilot's HIL port; a stray
-    HIL_SENSOR would otherwise step the controller), (2) runs the autopilot's own
-    handler first, so the control step is not delayed, then (3) keeps the few
-    values the face reports (last HIL_GPS, BATTERY_STATUS, ESC telemetry, the
-    sensors updated) and hands every non-stream message to ``on_other``.  The
-    per-frame cost is a loop over the frame's ~8 messages with a set lookup each
-    (benchmarks/gcs_overhead.py).
+    plant's address before the autopilot sees them (:meth:`accepts`: anyone can send
+    to the autopilot's HIL port; a stray HIL_SENSOR would otherwise step the
+    controller), then, after the autopilot's own handler (so the control step is not
+    delayed), (2) keeps the few values the face reports (last HIL_GPS,
+    BATTERY_STATUS, ESC telemetry, the sensors updated) and hands every non-stream
+    message to ``on_other`` (:meth:`on_hil`).  The per-frame cost is a loop over the
+    frame's ~8 messages with a set lookup each (benchmarks/gcs_overhead.py).
     """
 
-    def __init__(self, ap, cache, on_other, components: set, clock=time.monotonic):
-        self.ap = ap
+    def __init__(self, plant_addr, cache, on_other, components: set, clock=time.monotonic):
         self.components = components       # the plant's component ids, from its heartbeat
         self.cache = cache
         self.on_other = on_other
         self.clock = clock
-        self.inner = ap.handle
         self.foreign = 0
-        host, port = ap.plant_addr
+        host, port = plant_addr
         try:
             host = socket.gethostbyname(host)
         except OSError:
             pass
         self.plant_addr = (host, port)
-        ap.handle = self           # Autopilot.run() looks the handler up when it starts
 
-    def __call__(self, msgs, addr) -> None:
+    def accepts(self, addr) -> bool:
         if addr != self.plant_addr:
             self.foreign += 1
-            return
-        self.inner(msgs, addr)
+            return False
+        return True
+
+    def on_hil(self, msgs) -> None:
         cache = self.cache
         for m in msgs:
             kind = m.get_type()

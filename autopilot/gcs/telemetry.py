@@ -28,7 +28,7 @@ from pymavlink.dialects.v20 import all as mavlink
 
 from ..failsafe import decimal_of_float32
 from ..geo import ned_from_global
-from ..vehicle_api import FlightMode
+from ..vehicle_api import CommanderApi, FlightMode, VehicleHost
 from .heartbeat import system_status
 
 log = logging.getLogger(__name__)
@@ -118,7 +118,9 @@ class VehicleView:
                      ("baro", M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE),
                      ("gps", M.MAV_SYS_STATUS_SENSOR_GPS))
 
-    def __init__(self, ap, commander, identity, mav, hil: HilCache, clock, params=None):
+    def __init__(self, ap: VehicleHost, commander: CommanderApi, identity, mav, hil: HilCache,
+                 clock, params=None, modes=None, missions=None, version=None,
+                 comm_errors=None):
         self.ap = ap
         self.commander = commander
         self.identity = identity
@@ -126,10 +128,11 @@ class VehicleView:
         self.hil = hil
         self.clock = clock
         self.params = params
-        self.modes = None                 # the standard modes service (CURRENT_MODE, ...)
-        self.missions = None              # the mission service (MISSION_CURRENT)
-        self.version = None               # () -> AUTOPILOT_VERSION message
-        self.comm_errors = lambda: (0, 0)   # () -> (drop_rate_comm c%, errors_comm)
+        self.modes = modes                # the standard modes service (CURRENT_MODE, ...)
+        self.missions = missions          # the mission service (MISSION_CURRENT)
+        self.version = version            # () -> AUTOPILOT_VERSION message
+        # () -> (drop_rate_comm c%, errors_comm)
+        self.comm_errors = comm_errors if comm_errors is not None else lambda: (0, 0)
         self._frames_at_report = 0
         self._health_at = -math.inf
         self._sensor_health_bits = 0
@@ -163,14 +166,13 @@ class VehicleView:
 
     def failsafe(self) -> bool:
         """A failsafe is acting (HEARTBEAT system_status CRITICAL)."""
-        action = getattr(self.commander, "failsafe_action", None)
-        return action is not None and int(action) > 1      # beyond a mere warning
+        return self.commander.failsafe                     # beyond a mere warning
 
     def battery_remaining(self) -> int:
         """Whole percent, rounded down from the exact charge the failsafes judge (so 15 %
         means at least 15 %, and "below 15 %" fires only once this reads 14); the plant's
         BATTERY_STATUS percent when no exact charge is known."""
-        frac = getattr(self.ap, "battery_fraction", None)
+        frac = self.ap.battery_fraction
         if frac is not None and math.isfinite(frac):
             return min(max(int(math.floor(frac * 100.0 + 1e-9)), 0), 100)
         b = self.hil.battery
@@ -200,11 +202,10 @@ class VehicleView:
         for fields, sensor in self._FIELD_BITS:
             if bits & fields:
                 health |= sensor
-        failures = getattr(self.ap, "sensor_failures", None)
-        if failures is not None:                  # injected failures clear their bits
-            for sensor, bit in self._FAILURE_BITS:
-                if failures.failed(sensor):
-                    health &= ~bit
+        failures = self.ap.sensor_failures
+        for sensor, bit in self._FAILURE_BITS:    # injected failures clear their bits
+            if failures.failed(sensor):
+                health &= ~bit
         if self.ap.frames > self._frames_at_report:
             health |= M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         self._frames_at_report = self.ap.frames
@@ -220,8 +221,7 @@ class VehicleView:
         MAVSDK reads the GPS bit (present and healthy) as is_global_position_ok: healthy
         only with a 3D fix and an estimate that uses it (PX4 likewise reports the GPS
         healthy only when the estimator's GPS checks pass)."""
-        failures = getattr(self.ap, "sensor_failures", None)
-        if failures is not None and failures.failed("gps"):
+        if self.ap.sensor_failures.failed("gps"):
             return 0
         if self.hil.gps is not None and self.hil.gps.fix_type >= 3 and \
                 now - self.hil.gps_wall_s < 2.0 and self.ready():
@@ -234,18 +234,18 @@ class VehicleView:
         if self.ready() and not ap.degraded():      # not just after a sensor gap
             health |= M.MAV_SYS_STATUS_AHRS | self.CONTROLS
         remaining = self.battery_remaining()
-        frac = getattr(ap, "battery_fraction", None)
+        frac = ap.battery_fraction
         charge_ok = frac is None or self.params is None or battery_charge_state(
             frac, self.params.get) < M.MAV_BATTERY_CHARGE_STATE_CRITICAL
-        if ap.v_bus >= getattr(cm, "battery_min_v", 0.0) and charge_ok:
+        if ap.v_bus >= cm.battery_min_v and charge_ok:
             health |= M.MAV_SYS_STATUS_SENSOR_BATTERY
         if self.armable():                 # MAVSDK's is_armable reads this bit alone
             health |= M.MAV_SYS_STATUS_PREARM_CHECK
         present = self.SENSORS_PRESENT | M.MAV_SYS_STATUS_GEOFENCE
         enabled = present
-        if not getattr(cm, "fence_enabled", True):
+        if not cm.fence_enabled:
             enabled &= ~M.MAV_SYS_STATUS_GEOFENCE
-        if not getattr(cm, "fence_breach", None):
+        if not cm.fence_breach:
             health |= M.MAV_SYS_STATUS_GEOFENCE        # no breach (MAVProxy reads this bit)
         current_ca = -1
         if self.hil.battery is not None:
@@ -269,7 +269,7 @@ class VehicleView:
             voltages = [_u16(self.ap.v_bus * 1000)] + [UINT16_MAX] * 9
             current, consumed = -1, -1
         state = M.MAV_BATTERY_CHARGE_STATE_UNDEFINED
-        frac = getattr(self.ap, "battery_fraction", None)    # the exact charge, as judged
+        frac = self.ap.battery_fraction                      # the exact charge, as judged
         if frac is not None and self.params is not None:
             state = battery_charge_state(frac, self.params.get)
         return self.mav.battery_status_encode(
@@ -418,6 +418,8 @@ class VehicleView:
         return self.version() if self.version is not None else None
 
     def encoder(self, name: str):
+        """The builder of message ``name``: this view's method of the same name in lower
+        case (getattr on the view itself, not the vehicle; None: no such message here)."""
         return getattr(self, name.lower(), None)
 
 
