@@ -11,9 +11,11 @@ time-outs and actions, battery thresholds, geofence) with their PX4 meaning;
 :func:`default_specs` turns them into ParamSpecs and adds the face's own
 (``QS_*``; the read-only ``QS_RX_*`` counters are added by the face).
 
-The flight logic reads values with ``commander.params.get("NAME")``; an
-unknown name raises :class:`KeyError` (a misspelled name is an error, never a
-silent default).
+The face hands the registry to the vehicle with ``commander.use_parameters``
+(:class:`autopilot.vehicle_api.ParameterUser`); the Commander and the flight
+logic then read it through their :class:`autopilot.flight_params.ParamView`.
+``get`` of an unknown name raises :class:`KeyError` (a misspelled name is an
+error, never a silent default).
 
 Protocol (https://mavlink.io/en/services/parameter.html):
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from typing import Any, Callable, Protocol
 
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
@@ -423,10 +424,17 @@ class VehicleView:
         return getattr(self, name.lower(), None)
 
 
+class MessageSource(Protocol):
+    """What the telemetry service asks of its view (:class:`VehicleView`)."""
+
+    def encoder(self, name: str) -> Callable[[], Any] | None:
+        """The builder of message ``name`` (it returns None while there is no data)."""
+
+
 class TelemetryService:
     """Per-link message intervals, scheduled on the wall clock."""
 
-    def __init__(self, clock, out, view: VehicleView, links: dict[int, str]):
+    def __init__(self, clock, out, view: MessageSource, links: dict[int, str]):
         self.clock = clock
         self.out = out
         self.view = view
