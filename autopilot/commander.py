@@ -18,7 +18,9 @@ Modes and what flies them::
     OFFBOARD  guided setpoints; setpoint loss → HOLD         OffboardStep
 
 Every method the MAVLink face calls returns an :class:`Outcome`; a refusal
-carries its reason, which is also announced.
+carries its reason, which is also announced.  What the face may call and read
+is :class:`autopilot.vehicle_api.CommanderApi` (checked member by member by
+``tests/gcs/test_vehicle_contracts.py``).
 """
 
 from __future__ import annotations

@@ -137,8 +137,8 @@ class GcsFace:
             if self.tlog:
                 self.tlog.close()
             raise
-        self.router = Router(self.system_id, COMPONENT_ID)
-        self.router.link_indices = tuple(link.index for link in self.links)
+        self.router = Router(self.system_id, COMPONENT_ID,
+                             tuple(link.index for link in self.links))
         self.stats = {"handler_errors": 0, "from_self": 0, "ignored": 0, "signing_setup": 0}
 
         # Parameters: the registry the Commander and the flight logic read.

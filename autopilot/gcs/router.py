@@ -85,9 +85,10 @@ def as_pymavlink(msg):
 
 
 class Router:
-    def __init__(self, system_id: int, component_id: int):
+    def __init__(self, system_id: int, component_id: int, link_indices: tuple = (0, 1)):
         self.system_id = system_id
         self.component_id = component_id
+        self.link_indices = tuple(link_indices)             # the ground-station links
         self.systems: dict[int, dict[int, float]] = {}     # sysid -> {link: last heard}
         self.hil_components: set[int] = set()
         self.to_plant = 0
@@ -138,8 +139,6 @@ class Router:
 
     def _all_links(self):
         return list(self.link_indices)
-
-    link_indices: tuple = (0, 1)
 
 
 class HilTap:
