@@ -299,3 +299,38 @@ def test_every_fake_in_the_tests_is_checked_here():
                 found.add((path.relative_to(TESTS).as_posix(), node.name))
     listed = {k for k in DOUBLES if k[1].startswith("Fake")} | set(WIRE_DOUBLES)
     assert found == listed
+
+
+# --- the HIL listener list -----------------------------------------------------------------
+def test_the_face_hears_the_hil_link_through_the_autopilots_listener_list(autopilot):
+    """The face's tap is on Autopilot.hil_listeners (Autopilot.handle is not replaced): a
+    datagram from a stranger never reaches the autopilot (no control step, counted as
+    foreign); the plant's is handled by the autopilot first, then cached by the face."""
+    from pymavlink.dialects.v20 import all as mavlink
+
+    from autopilot.gcs import GcsConfig, GcsFace
+    ap = autopilot
+    handle = Autopilot.handle
+    face = GcsFace(ap, GcsConfig(gcs_local_port=0, api_local_port=0, gcs_remote_port=9,
+                                 api_remote_port=9, persist_params=False))
+    try:
+        assert ap.hil_listeners == [face.tap] and ap.handle.__func__ is handle
+        plant = mavlink.MAVLink(None, srcSystem=1, srcComponent=25)
+
+        def datagram(t_us):
+            frame = [plant.hil_gps_encode(t_us, 3, 502885000, 186773000, 100, 80, 120, 0, 0, 0,
+                                          0, 65535, 12),
+                     plant.hil_sensor_encode(t_us, 0, 0, -9.81, 0, 0, 0, 0.2, 0, 0.4, 1013.0,
+                                             0, 0.1, 20.0, 0x1FFF)]
+            return ap.hil.parse(b"".join(m.pack(plant) for m in frame))
+
+        frames, duplicates = ap.frames, ap.duplicates
+        ap.hil_datagram(datagram(4000), ("127.0.0.1", 45678))          # not the plant
+        assert (ap.frames, face.tap.foreign, face.hil_cache.gps) == (frames, 1, None)
+        ap.hil_datagram(datagram(8000), face.tap.plant_addr)
+        assert ap.frames == frames + 1 and ap.duplicates == duplicates
+        assert ap.gps_fix_type == 3                                   # the autopilot's own
+        assert face.hil_cache.gps is not None and face.hil_cache.sensor_bits & 0x1FFF
+    finally:
+        face.close()
+        ap.hil_listeners.remove(face.tap)
