@@ -193,8 +193,8 @@ class Autopilot:
         self.sensor_failures = SensorFailures()   # as the plant reports them (SIM_FAIL)
         self._reset_counts: tuple[int, int] | None = None   # the EKF's position resets
         self.commander = Commander(self, self.flight.param)
-        # listeners on the HIL link (the MAVLink face's tap): see hil_datagram
-        self.hil_listeners: list = []
+        # listeners on the HIL link (the MAVLink face's tap): see add_hil_listener
+        self._hil_listeners: list = []
         self.log = ControlLog(cfg.run_dir / "control.npy") if cfg.run_dir else None
 
     def stop(self, *_args) -> None:
@@ -206,17 +206,30 @@ class Autopilot:
         handled (False drops it: the MAVLink face keeps strangers off the HIL port) and
         ``listener.on_hil(msgs)`` gets its messages after (what the face reports and routes;
         see :class:`autopilot.vehicle_api.HilListener`)."""
-        self.hil_listeners.append(listener)
+        self._hil_listeners.append(listener)
+        self._bind_hil_listeners()
+
+    def remove_hil_listener(self, listener) -> None:
+        self._hil_listeners.remove(listener)
+        self._bind_hil_listeners()
+
+    @property
+    def hil_listeners(self) -> tuple:
+        return tuple(self._hil_listeners)
+
+    def _bind_hil_listeners(self) -> None:
+        # their bound methods, looked up once: hil_datagram runs for every datagram
+        self._hil_gates = tuple(l.accepts for l in self._hil_listeners)
+        self._hil_after = tuple(l.on_hil for l in self._hil_listeners)
 
     def hil_datagram(self, msgs, addr) -> None:
         """One datagram from the HIL link: the listeners' gate, :meth:`handle`, the listeners."""
-        listeners = self.hil_listeners
-        for listener in listeners:
-            if not listener.accepts(addr):
+        for accepts in self._hil_gates:
+            if not accepts(addr):
                 return
         self.handle(msgs, addr)
-        for listener in listeners:
-            listener.on_hil(msgs)
+        for on_hil in self._hil_after:
+            on_hil(msgs)
 
     def handle(self, msgs, addr) -> None:
         for m in msgs:
@@ -461,6 +474,8 @@ class Autopilot:
                     return []             # on_idle runs, then the next wait blocks
         return select.select(socks, [], [], 0.1)[0]
 
+    _hil_gates: tuple = ()
+    _hil_after: tuple = ()
     _last_frame_wall = -math.inf
     _answered_wall = -math.inf
     _partner_fast = False

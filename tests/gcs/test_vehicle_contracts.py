@@ -314,7 +314,7 @@ def test_the_face_hears_the_hil_link_through_the_autopilots_listener_list(autopi
     face = GcsFace(ap, GcsConfig(gcs_local_port=0, api_local_port=0, gcs_remote_port=9,
                                  api_remote_port=9, persist_params=False))
     try:
-        assert ap.hil_listeners == [face.tap] and ap.handle.__func__ is handle
+        assert ap.hil_listeners == (face.tap,) and ap.handle.__func__ is handle
         plant = mavlink.MAVLink(None, srcSystem=1, srcComponent=25)
 
         def datagram(t_us):
@@ -333,4 +333,4 @@ def test_the_face_hears_the_hil_link_through_the_autopilots_listener_list(autopi
         assert face.hil_cache.gps is not None and face.hil_cache.sensor_bits & 0x1FFF
     finally:
         face.close()
-        ap.hil_listeners.remove(face.tap)
+        ap.remove_hil_listener(face.tap)
