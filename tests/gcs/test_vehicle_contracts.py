@@ -334,3 +334,25 @@ def test_the_face_hears_the_hil_link_through_the_autopilots_listener_list(autopi
     finally:
         face.close()
         ap.remove_hil_listener(face.tap)
+
+
+def test_the_face_imports_the_contract_not_the_vehicle():
+    """autopilot/gcs/ sits above the vehicle it drives: it knows the Autopilot and the
+    Commander only through autopilot.vehicle_api, and the vehicle never imports the face."""
+    root = TESTS.parent / "autopilot"
+
+    def imports(path):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom):
+                yield "." * node.level + (node.module or "")
+            elif isinstance(node, ast.Import):
+                yield from (a.name for a in node.names)
+
+    face = {(p.name, m) for p in (root / "gcs").glob("*.py") for m in imports(p)
+            if m in ("..app", "..commander", "autopilot.app", "autopilot.commander")}
+    assert face == set()
+    vehicle = {(p.name, m) for p in (root / "app.py", root / "commander.py",
+                                     root / "vehicle_api.py") for m in imports(p)
+               if m.startswith((".gcs", "autopilot.gcs"))}
+    assert vehicle == set()
+    assert {m for m in imports(root / "gcs" / "face.py")} >= {"..vehicle_api"}
