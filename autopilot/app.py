@@ -42,7 +42,7 @@ from .control_log import ControlLog
 from .rotor_filter import RotorSpeedFilter
 from .sensor_failures import SensorFailures
 from .flight import FlightLogic, FlightParams, Phase, VehicleState
-from .mavlink_io import ActuatorPacker, MavSocket
+from .mavlink_io import ActuatorPacker, DatagramTransport, MavSocket
 
 log = logging.getLogger(__name__)
 
@@ -145,10 +145,14 @@ class EkfSource:
 class Autopilot:
     """The flight controller on its HIL link."""
 
-    def __init__(self, cfg: AutopilotConfig, schedule, flight_params: FlightParams = FlightParams()):
+    def __init__(self, cfg: AutopilotConfig, schedule, flight_params: FlightParams = FlightParams(),
+                 hil: DatagramTransport | None = None):
+        """``hil``: the HIL link's transport (default a UDP socket on a free loopback port;
+        the in-process loop passes its memory wire). :meth:`run` needs the UDP one."""
         self.cfg = cfg
         self.system_id = 1 + cfg.instance
-        self.hil = MavSocket("127.0.0.1", 0, self.system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
+        self.hil = MavSocket("127.0.0.1", 0, self.system_id, mavlink.MAV_COMP_ID_AUTOPILOT1,
+                             transport=hil)
         self.hil.use_frame_decoder()
         self._actuators = ActuatorPacker(self.hil)
         self.plant_addr = (cfg.plant_host, cfg.plant_port + cfg.instance)

@@ -1,9 +1,14 @@
-"""The autopilot's MAVLink 2 sockets: pymavlink as codec, one UDP socket per link.
+"""The autopilot's MAVLink 2 links: pymavlink as codec over a datagram transport.
 
 Each datagram is parsed on its own (a truncated or hostile datagram never
 corrupts the next); bad frames are counted and dropped.  The plant side has
 its own copy of this adapter: ``sitl`` and ``autopilot`` meet only over
 MAVLink, never through shared code.
+
+The transport is a seam (:class:`DatagramTransport`): a bound UDP socket
+(:class:`UdpTransport`, what the process uses) or any object with the same
+members, e.g. the in-process loop's memory wire (``gcs_tools.inprocess``),
+which carries the same frame bytes without a socket.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import logging
 import socket
 import struct
+from typing import Protocol
 
 from pymavlink.dialects.v20 import all as mavlink
 
@@ -22,18 +28,65 @@ class _Sink:
         return 0
 
 
-class MavSocket:
-    """A UDP socket bound to (host, port); ``port=0`` picks a free one."""
+class DatagramTransport(Protocol):
+    """What a link needs of the wire below it: whole datagrams in and out.
 
-    def __init__(self, host: str, port: int, system_id: int, component_id: int):
+    ``address`` is the transport's own (host, port); ``sendto`` may raise
+    :class:`OSError` (the link counts and logs it); ``recv`` returns the next
+    pending datagram and its sender, or None when nothing is pending (never
+    blocks); ``close`` releases it.
+    """
+
+    address: tuple
+
+    def sendto(self, data: bytes, addr: tuple) -> None: ...
+
+    def recv(self) -> tuple[bytes, tuple] | None: ...
+
+    def close(self) -> None: ...
+
+
+class UdpTransport:
+    """A bound, non-blocking UDP socket (:class:`DatagramTransport`, and selectable:
+    ``fileno``); ``port=0`` picks a free one.  ``what`` names it in a bind error."""
+
+    def __init__(self, host: str, port: int, what: str = "UDP"):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         try:
             self.sock.bind((host, port))
         except OSError as exc:
             self.sock.close()
-            raise OSError(f"cannot bind UDP {host}:{port}: {exc.strerror}") from None
+            raise OSError(f"cannot bind {what} {host}:{port}: {exc.strerror}") from None
         self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def sendto(self, data: bytes, addr: tuple) -> None:
+        self.sock.sendto(data, addr)
+
+    def recv(self) -> tuple[bytes, tuple] | None:
+        while True:
+            try:
+                return self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return None
+            except OSError:               # ICMP port unreachable surfaces here on Linux
+                continue
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class MavSocket:
+    """A MAVLink link over ``transport``, by default a UDP socket bound to (host, port)
+    (``port=0`` picks a free one)."""
+
+    def __init__(self, host: str, port: int, system_id: int, component_id: int,
+                 transport: DatagramTransport | None = None):
+        self.transport = transport if transport is not None else UdpTransport(host, port)
         self.mav = mavlink.MAVLink(_Sink(), srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.bad_frames = 0
@@ -45,14 +98,15 @@ class MavSocket:
         self.decode = FrameDecoder(self).parse
 
     def fileno(self) -> int:
-        return self.sock.fileno()
+        """The UDP socket's descriptor (the process's select loop; UDP transport only)."""
+        return self.transport.fileno()
 
     def close(self) -> None:
-        self.sock.close()
+        self.transport.close()
 
     def sendto(self, data: bytes, addr) -> None:
         try:
-            self.sock.sendto(data, addr)
+            self.transport.sendto(data, addr)
         except OSError as exc:
             log.debug("send to %s: %s", addr, exc)
 
@@ -63,13 +117,12 @@ class MavSocket:
 
     def datagrams_pending(self):
         """Yield (messages, addr) per pending datagram."""
+        recv = self.transport.recv
         while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
+            got = recv()
+            if got is None:
                 return
-            except OSError:
-                continue
+            data, addr = got
             self.datagrams += 1
             yield self.decode(data), addr
 

@@ -1,9 +1,16 @@
-"""The plant's MAVLink 2 transport: one UDP socket, pymavlink as the codec.
+"""The plant's MAVLink 2 link: pymavlink as the codec over a datagram transport.
 
 Datagram-bounded parsing: every datagram is parsed on its own, so a
 truncated or hostile datagram can never corrupt the next one.  Frames with
 a bad CRC, unknown message ids or garbage are dropped and counted, never
 raised to the caller.
+
+The transport below the codec is a seam (:class:`DatagramTransport`): a UDP
+socket (:class:`UdpTransport`, what ``quadsitl plant`` binds) or any object
+with the same four members, e.g. the in-process loop's memory wire
+(``gcs_tools.inprocess``), which carries the same frame bytes without a
+socket.  Encoders, decoders and counters are the link's and do not change
+with the transport.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import socket
 import struct
 import time
 from dataclasses import dataclass
+from typing import Protocol
 
 from pymavlink.dialects.v20 import all as mavlink
 
@@ -104,10 +112,28 @@ class FramePacker:
         return header + payload + self._crc_tail.pack(crc)
 
 
-class UdpLink:
-    """A bound UDP socket speaking MAVLink 2 as (system_id, component_id)."""
+class DatagramTransport(Protocol):
+    """What the link needs of the wire below it: whole datagrams in and out.
 
-    def __init__(self, host: str, port: int, system_id: int, component_id: int):
+    ``address`` is the transport's own (host, port); ``sendto`` may raise
+    :class:`OSError` (the link counts and logs it); ``recv`` returns the next
+    pending datagram and its sender, or None when nothing is pending (never
+    blocks); ``close`` releases it.
+    """
+
+    address: tuple
+
+    def sendto(self, data: bytes, addr: tuple) -> None: ...
+
+    def recv(self) -> tuple[bytes, tuple] | None: ...
+
+    def close(self) -> None: ...
+
+
+class UdpTransport:
+    """A bound, non-blocking UDP socket (:class:`DatagramTransport`; selectable)."""
+
+    def __init__(self, host: str, port: int):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         try:
@@ -117,23 +143,53 @@ class UdpLink:
             raise OSError(f"cannot bind UDP {host}:{port}: {exc.strerror}") from None
         self.sock.setblocking(False)
         self.address = self.sock.getsockname()
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def sendto(self, data: bytes, addr: tuple) -> None:
+        self.sock.sendto(data, addr)
+
+    def recv(self) -> tuple[bytes, tuple] | None:
+        while True:
+            try:
+                return self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return None
+            except OSError as exc:        # ICMP port unreachable surfaces here on Linux
+                log.debug("recv: %s", exc)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class UdpLink:
+    """MAVLink 2 as (system_id, component_id) over a transport: a UDP socket bound to
+    (host, port) unless ``transport`` is given (then host and port are not used)."""
+
+    def __init__(self, host: str, port: int, system_id: int, component_id: int,
+                 transport: DatagramTransport | None = None):
+        self.transport = transport if transport is not None else UdpTransport(host, port)
+        self.address = self.transport.address
         self.mav = mavlink.MAVLink(_NullFile(), srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.packer = FramePacker(self.mav)
         self.counters = LinkCounters()
 
-    def fileno(self) -> int:
-        return self.sock.fileno()
+    @property
+    def selectable(self) -> bool:
+        """Whether :meth:`wait` can block on this link (a UDP socket)."""
+        return isinstance(self.transport, UdpTransport)
 
     def close(self) -> None:
-        self.sock.close()
+        self.transport.close()
 
     def pack(self, msg) -> bytes:
         return msg.pack(self.mav)
 
     def send_bytes(self, data: bytes, addr) -> None:
         try:
-            self.sock.sendto(data, addr)
+            self.transport.sendto(data, addr)
             self.counters.sent += 1
         except OSError as exc:        # peer gone (ECONNREFUSED on loopback): not our problem
             log.debug("send to %s failed: %s", addr, exc)
@@ -152,7 +208,7 @@ class UdpLink:
         cost 5 % of the lockstep rate, and the scheduler preempts a polling process for
         a woken one anyway.)
         """
-        sock = [self.sock, *(link.sock for link in also)]
+        sock = [self.transport, *(link.transport for link in also)]
         now = time.monotonic()
         if now < spin_until:
             deadline = now + timeout_s
@@ -169,14 +225,12 @@ class UdpLink:
     def receive(self):
         """All messages of all pending datagrams, as (msg, addr) pairs."""
         out = []
+        recv = self.transport.recv
         while True:
-            try:
-                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
+            got = recv()
+            if got is None:
                 return out
-            except OSError as exc:        # ICMP port unreachable surfaces here on Linux
-                log.debug("recv: %s", exc)
-                continue
+            data, addr = got
             self.counters.datagrams += 1
             out.extend((m, addr) for m in self.parse(data))
 

@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
-from .link import UdpLink
+from .link import DatagramTransport, UdpLink
 from .model import dynamics as dyn
 from .model.frames import body_from_ned
 from .plant import Plant
@@ -102,12 +102,22 @@ class ServerConfig:
 
 
 class PlantServer:
-    """Runs a :class:`Plant` behind a UDP socket until stopped."""
+    """Runs a :class:`Plant` behind its HIL link until stopped.
 
-    def __init__(self, plant: Plant, cfg: ServerConfig):
+    The HIL link's transport is a UDP socket bound to ``cfg.host:cfg.port``, or
+    ``transport`` when given (the in-process loop's memory wire): the same frames,
+    encoders and decoders either way.  :meth:`run` is the UDP loop (it waits on the
+    socket and paces on the wall clock); a loop that owns both sides of the link
+    steps the server instead, frame by frame, with :meth:`send_frame`,
+    :meth:`serve_pending`, :meth:`answered`, :meth:`advance` and
+    :meth:`advance_dropped`, in the order :meth:`_run_lockstep` keeps.
+    """
+
+    def __init__(self, plant: Plant, cfg: ServerConfig,
+                 transport: DatagramTransport | None = None):
         self.plant = plant
         self.cfg = cfg
-        self.link = UdpLink(cfg.host, cfg.port, cfg.system_id, COMPONENT_ID)
+        self.link = UdpLink(cfg.host, cfg.port, cfg.system_id, COMPONENT_ID, transport)
         self.mav = self.link.mav
         self.control = None               # the explicit control port's link
         if cfg.control_port is not None:
@@ -475,17 +485,21 @@ class PlantServer:
     # --- loop ------------------------------------------------------------------------------
     def _poll(self, timeout_s: float, spin_until: float = -math.inf) -> None:
         if self.link.wait(timeout_s, spin_until, self._also):
-            received = self.link.receive()
-            for link in self._also:
-                received += [(msg, addr, link) for msg, addr in link.receive()]
-            for msg, addr, *via in received:
-                try:
-                    self._handle(msg, addr, *via)
-                except Exception:         # noqa: BLE001 - never die on a peer's input
-                    # a message that makes a handler raise (e.g. a field the handler does
-                    # not expect) is dropped and counted; the plant keeps running
-                    self.rejected += 1
-                    log.exception("dropped %s from %s", msg.get_type(), addr)
+            self.serve_pending()
+
+    def serve_pending(self) -> None:
+        """Handle every datagram pending on the links, without waiting."""
+        received = self.link.receive()
+        for link in self._also:
+            received += [(msg, addr, link) for msg, addr in link.receive()]
+        for msg, addr, *via in received:
+            try:
+                self._handle(msg, addr, *via)
+            except Exception:             # noqa: BLE001 - never die on a peer's input
+                # a message that makes a handler raise (e.g. a field the handler does
+                # not expect) is dropped and counted; the plant keeps running
+                self.rejected += 1
+                log.exception("dropped %s from %s", msg.get_type(), addr)
 
     def _apply_and_advance(self) -> None:
         plant = self.plant
@@ -501,16 +515,58 @@ class PlantServer:
         # floating point runs e.g. --duration 0.1 one frame too long (100000 * 1e-6 < 0.1)
         d = self.cfg.duration_s
         self._duration_us = round(d * 1e6) if math.isfinite(d) else math.inf
+        if not self.link.selectable:
+            self.close()
+            raise RuntimeError("PlantServer.run() waits on a UDP socket; a link over another "
+                               "transport is stepped by the loop that owns it")
         try:
             if self.cfg.lockstep:
                 return self._run_lockstep()
             return self._run_realtime()
         finally:
-            if self.truth is not None:
-                self.truth.close()
-            self.link.close()
-            for link in self._also:
-                link.close()
+            self.close()
+
+    def close(self) -> None:
+        """Close the truth log (it holds every row so far) and the links."""
+        if self.truth is not None:
+            self.truth.close()
+        self.link.close()
+        for link in self._also:
+            link.close()
+
+    # --- stepped by a loop that owns both sides (in-process lockstep) ----------------------
+    def held(self) -> bool:
+        """SIM_PAUSE_AT holds the simulation at the current time."""
+        pause_at = self.params.values["SIM_PAUSE_AT"]
+        return 0.0 <= pause_at <= self.plant.time_s
+
+    def send_frame(self) -> bool:
+        """Encode the current frame and send it to the associated autopilot (if any);
+        False when SIM_DROP_FOR withholds it (then :meth:`advance_dropped`)."""
+        self._frame_bytes = self._encode_frame()
+        self._sent_at = -math.inf
+        if self.plant.time_us < self._drop_until_us:
+            return False
+        if self.peer is not None:
+            self.link.send_bytes(self._frame_bytes, self.peer)
+            self._sent_at = time.monotonic()
+        return True
+
+    def answered(self) -> bool:
+        """The autopilot has answered the current frame."""
+        return self.answered_us == self.plant.time_us
+
+    def advance(self) -> None:
+        """Apply the answer, log the truth row (when due) and run the physics one frame."""
+        self._apply_and_advance()
+
+    def advance_dropped(self) -> None:
+        """A frame SIM_DROP_FOR withheld: the autopilot's silence counts on the simulated
+        clock (motors to zero after ``actuator_timeout_s``), then the physics runs."""
+        self.serve_pending()
+        if (self.plant.time_us - self._answer_t_us) * 1e-6 > self.cfg.actuator_timeout_s:
+            self.controls = [0.0] * 4
+        self._apply_and_advance()
 
     def _run_lockstep(self) -> str:
         plant = self.plant
@@ -560,11 +616,9 @@ class PlantServer:
         return "stopped"
 
     def _dropped_frame(self) -> None:
-        """Lockstep, SIM_DROP_FOR: this frame is not sent and not waited for."""
-        self._poll(0.0)                   # parameters and commands are still served
-        if (self.plant.time_us - self._answer_t_us) * 1e-6 > self.cfg.actuator_timeout_s:
-            self.controls = [0.0] * 4     # the autopilot silent (simulated clock): ESCs stop
-        self._apply_and_advance()
+        """Lockstep, SIM_DROP_FOR: this frame is not sent and not waited for (parameters
+        and commands are still served)."""
+        self.advance_dropped()
         speed = self.cfg.speed
         if speed > 0:                     # paced runs stay paced through the gap
             self._poll_until(time.monotonic() + self.plant.frame_us * 1e-6 / speed)

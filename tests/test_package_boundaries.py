@@ -8,7 +8,8 @@ at the top of a module:
   (design: trim, linearise, the vehicle file);
 - ``gcs_tools`` imports ``sitl`` and ``autopilot`` only where :data:`GCS_ALLOWED` says,
   each with its reason: the two processes' entry points and ``quadsitl design`` in the
-  command line's mapping, and the model's public API;
+  command line's mapping, the model's public API, and the in-process loop
+  (``gcs_tools.inprocess``), which composes the plant's and the autopilot's objects;
 - so the packages' import graph has no loop, and ``python -m sitl`` / ``python -m
   autopilot`` run without loading ``gcs_tools`` (checked on real processes).
 """
@@ -35,6 +36,17 @@ GCS_ALLOWED = {
     },
     "gcs_tools.launcher": {
         "sitl.plant": "the plant's default home, to space the vehicles of one launch",
+    },
+    "gcs_tools.inprocess": {
+        # the in-process closed loop composes the two processes' objects on a memory
+        # wire, as the launcher composes the processes on loopback UDP: a ground tool is
+        # the only place allowed to hold both sides (sitl and autopilot share no code)
+        "sitl.server": "the plant's HIL server, stepped frame by frame on the memory wire",
+        "sitl.plant": "the plant object, its default home and rates (as quadsitl plant)",
+        "sitl.model": "the vehicle file, as quadsitl plant loads it",
+        "autopilot.app": "the autopilot object on the memory wire",
+        "autopilot.gcs": "its ground-station face on the memory wire",
+        "autopilot.schedule": "the gain schedule, as quadsitl autopilot designs it",
     },
     "gcs_tools.scenarios.report": {
         "sitl.model": "the model's frames (E123 angles) for the scenario figures",

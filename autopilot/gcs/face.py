@@ -30,11 +30,13 @@ import hashlib
 import logging
 import math
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from pymavlink.dialects.v20 import all as mavlink
 
+from ..mavlink_io import DatagramTransport
 from ..vehicle_api import FlightMode, Outcome, Result
 from .clock import WallClock
 from .commands import BadParam, CommandService, PlantCommand
@@ -102,7 +104,10 @@ def _encode_version(text: str) -> int:
 class GcsFace:
     """Everything the autopilot says to and hears from ground stations."""
 
-    def __init__(self, ap, cfg: GcsConfig = GcsConfig(), clock=None):
+    def __init__(self, ap, cfg: GcsConfig = GcsConfig(), clock=None,
+                 transports: Mapping[str, DatagramTransport] | None = None):
+        """``transports``: the wire of the "gcs" and "api" links (default UDP sockets on
+        the configured ports; the in-process loop passes memory ones)."""
         self.ap = ap
         self.cfg = cfg
         self.clock = clock or WallClock()
@@ -123,7 +128,8 @@ class GcsFace:
                 local, remote = ports[kind]
                 self.links.append(GcsLink(index, kind, cfg.bind_host, local,
                                           (cfg.remote_host, remote), self.system_id,
-                                          COMPONENT_ID, self.clock, self.verifier, self.tlog))
+                                          COMPONENT_ID, self.clock, self.verifier, self.tlog,
+                                          transport=(transports or {}).get(kind)))
         except OSError:
             for link in self.links:
                 link.close()

@@ -23,11 +23,10 @@ rest waits in the kernel's buffer (and what overflows it is lost there).
 from __future__ import annotations
 
 import logging
-import socket
 
 from pymavlink.dialects.v20 import all as mavlink
 
-from ..mavlink_io import parse_datagram
+from ..mavlink_io import DatagramTransport, UdpTransport, parse_datagram
 
 log = logging.getLogger(__name__)
 
@@ -61,21 +60,20 @@ class LinkCounters:
 class GcsLink:
     def __init__(self, index: int, kind: str, bind_host: str, local_port: int, remote,
                  system_id: int, component_id: int, clock, verifier=None, tlog=None,
-                 budget: int = 64):
+                 budget: int = 64, transport: DatagramTransport | None = None):
+        """``transport``: the datagrams' wire (default a UDP socket bound to
+        ``bind_host:local_port``; the in-process loop passes a memory one)."""
         self.index = index
         self.kind = kind
         self.clock = clock
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        try:
-            self.sock.bind((bind_host, local_port))
-        except OSError as exc:
-            self.sock.close()
-            raise OSError(f"cannot bind the {kind} link to UDP {bind_host}:{local_port}: "
-                          f"{exc.strerror} (another autopilot with this --instance running?)"
-                          ) from None
-        self.sock.setblocking(False)
-        self.address = self.sock.getsockname()
+        if transport is None:
+            try:
+                transport = UdpTransport(bind_host, local_port, f"the {kind} link to UDP")
+            except OSError as exc:
+                raise OSError(f"{exc} (another autopilot with this --instance running?)"
+                              ) from None
+        self.transport = transport
+        self.address = transport.address
         self.remote = tuple(remote) if remote else None
         self.peers: dict[tuple, float] = {}
         self.rx = new_mav(system_id, component_id)          # framing only, never keyed
@@ -90,21 +88,21 @@ class GcsLink:
         self.counters = LinkCounters()
 
     def fileno(self) -> int:
-        return self.sock.fileno()
+        """The UDP socket's descriptor (the process's select loop; UDP transport only)."""
+        return self.transport.fileno()
 
     def close(self) -> None:
-        self.sock.close()
+        self.transport.close()
 
     # --- receiving -------------------------------------------------------------------------
     def datagrams_pending(self):
         """Yield (messages, addr) for at most ``budget`` pending datagrams."""
+        recv = self.transport.recv
         for _ in range(self.budget):
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
+            got = recv()
+            if got is None:
                 return
-            except OSError:
-                continue
+            data, addr = got
             self.counters.datagrams += 1
             msgs = self.parse(data)
             if msgs:
@@ -175,7 +173,7 @@ class GcsLink:
             self.tlog.write(data)
         for target in targets:
             try:
-                self.sock.sendto(data, target)
+                self.transport.sendto(data, target)
                 self.counters.sent += 1
             except OSError as exc:
                 self.counters.send_errors += 1
