@@ -1,0 +1,189 @@
+"""The in-process loop flies bit for bit as ``quadsitl up --lockstep``.
+
+The same inputs reach both at the same simulated times:
+
+- the autopilot's ``--takeoff 2`` (it arms and climbs as soon as its estimate is
+  ready, on the plant's clock);
+- a ground script, through the autopilot's API link (real UDP and pymavlink for
+  the two processes, the in-memory ground link in process): it sets the plant's
+  ``SIM_PAUSE_AT`` to 7 s (routed to the plant's component), and while the
+  simulation is held there uploads a two-waypoint mission, switches to Mission
+  mode and releases the hold; the run ends at the plant's ``--duration``.
+
+Both truth logs (``truth.npy``, every row of the plant's state and commands at
+50 Hz) must be equal, element for element (``np.array_equal``): no tolerance,
+because both run the same arithmetic on the same bytes in the same order.
+
+The two-process run is paced at twice real time (``--speed 2``) only so that the
+ground script's SIM_PAUSE_AT is surely in before 7 simulated seconds (3.5 wall
+seconds for about 1 s of connecting); pacing waits between frames and changes
+nothing in them.  The truth estimator: an EKF run is deterministic too, but a
+lockstep frame resent after a wall-clock time-out feeds its rotor-speed samples
+to the autopilot twice (see the report of issue 15), so only the truth mode is
+immune to the machine's load.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import all as mavlink
+
+from gcs_tools.inprocess import InProcessLoop
+from gcs_tools.link import Link
+from gcs_tools.mission_transfer import Status, Upload, WireItem, run_transfer
+from gcs_tools.scenarios.session import free_instance
+from gcs_tools.vehicle import Target, run_command, set_mode_command
+from sitl.plant import DEFAULT_HOME
+from sitl.sensors import EARTH_RADIUS_M
+
+REPO = Path(__file__).resolve().parents[2]
+PLANT_COMPONENT = 25
+SEED = 11
+HOLD_S = 7.0
+DURATION_S = 16.0
+TAKEOFF_M = 2.0
+
+
+def _item(n_m: float, e_m: float, up_m: float) -> WireItem:
+    lat0, lon0, _ = DEFAULT_HOME
+    lat = lat0 + math.degrees(n_m / EARTH_RADIUS_M)
+    lon = lon0 + math.degrees(e_m / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+    return WireItem(mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT,
+                    0.0, 0.0, 0.0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)), up_m)
+
+
+MISSION = [_item(3.0, 0.0, TAKEOFF_M), _item(3.0, 2.0, 2.5)]
+
+
+def set_param(link, target: Target, name: str, value: float, component: int,
+              timeout_s: float = 10.0) -> float:
+    """PARAM_SET and its PARAM_VALUE echo (on the link's clock); the value in force."""
+    msg = link.mav.param_set_encode(target.system, component, name.encode(), float(value),
+                                    mavlink.MAV_PARAM_TYPE_REAL32)
+    deadline = link.clock() + timeout_s
+    while link.clock() < deadline:
+        link.send(msg, target.system)
+        resend = link.clock() + 1.0
+        while link.clock() < min(resend, deadline):
+            for m in link.recv(0.1):
+                if (m.get_type() == "PARAM_VALUE" and m.get_srcComponent() == component
+                        and m.param_id.rstrip("\x00") == name):
+                    return m.param_value
+    raise AssertionError(f"no PARAM_VALUE echo for {name}")
+
+
+def read_param(link, target: Target, name: str, component: int) -> float:
+    msg = link.mav.param_request_read_encode(target.system, component, name.encode(), -1)
+    deadline = link.clock() + 10.0
+    while link.clock() < deadline:
+        link.send(msg, target.system)
+        resend = link.clock() + 0.5
+        while link.clock() < min(resend, deadline):
+            for m in link.recv(0.05):
+                if (m.get_type() == "PARAM_VALUE" and m.get_srcComponent() == component
+                        and m.param_id.rstrip("\x00") == name):
+                    return m.param_value
+    raise AssertionError(f"no PARAM_VALUE for {name}")
+
+
+def hold_at(link, target: Target) -> None:
+    assert set_param(link, target, "SIM_PAUSE_AT", HOLD_S, PLANT_COMPONENT) == HOLD_S
+
+
+def mission_and_release(link, target: Target) -> None:
+    """While held at HOLD_S: the mission, Mission mode, and the hold released."""
+    transfer = run_transfer(link, Upload(target.system, target.component,
+                                         mavlink.MAV_MISSION_TYPE_MISSION, MISSION))
+    assert transfer.status is Status.SUCCESS, transfer.reason()
+    command, params = set_mode_command(target, "mission")
+    cmd = run_command(link, target, command, params)
+    assert cmd.accepted, cmd.describe()
+    assert set_param(link, target, "SIM_PAUSE_AT", -1.0, PLANT_COMPONENT) == -1.0
+
+
+def fly_two_processes(run_dir: Path, instance: int) -> np.ndarray:
+    run_dir.mkdir(parents=True)
+    state = run_dir / "state"
+    argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--speed", "2",
+            "--estimator", "truth", "--seed", str(SEED), "--instance", str(instance),
+            "--duration", str(DURATION_S), "--run-dir", str(run_dir),
+            f"--autopilot-arg=--takeoff={TAKEOFF_M}", f"--autopilot-arg=--state-dir={state}"]
+    env = dict(os.environ, PYTHONPATH=str(REPO), OPENBLAS_NUM_THREADS="1")
+    with open(run_dir / "up.log", "w") as out:
+        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+        try:
+            deadline = time.monotonic() + 300.0     # a cold design cache takes a while
+            while not (run_dir / "ready-autopilot").exists():
+                assert proc.poll() is None, (run_dir / "up.log").read_text()[-2000:]
+                assert time.monotonic() < deadline, "the vehicle was not ready"
+                time.sleep(0.02)
+            # no heartbeat of ours: a datalink heard and then silent would be "lost"
+            with Link(f"udpin:127.0.0.1:{14540 + instance}", heartbeat=False) as link:
+                hb = link.wait_vehicle(1 + instance, 30.0)
+                assert hb is not None, "no heartbeat on the API link"
+                target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
+                hold_at(link, target)
+                deadline = time.monotonic() + 120.0
+                while (t := read_param(link, target, "SIM_TIME", PLANT_COMPONENT)) < HOLD_S:
+                    assert time.monotonic() < deadline, f"not held: SIM_TIME {t}"
+                    time.sleep(0.05)
+                # the hold must have been set in time, or the runs differ by the inputs
+                assert t == HOLD_S, f"SIM_PAUSE_AT came too late: held at {t} s"
+                mission_and_release(link, target)
+            assert proc.wait(300) == 0, (run_dir / "up.log").read_text()[-2000:]
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                proc.wait(30)
+    return np.load(run_dir / "truth.npy")
+
+
+def fly_in_process(run_dir: Path, instance: int) -> tuple[np.ndarray, list]:
+    with InProcessLoop.build(seed=SEED, estimator="truth", instance=instance,
+                             takeoff_alt_m=TAKEOFF_M, run_dir=run_dir,
+                             duration_s=DURATION_S) as loop:
+        link = loop.ground()
+        hb = link.wait_vehicle(1 + instance, 30.0)
+        assert hb is not None
+        target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
+        hold_at(link, target)
+        assert loop.run() == "held by SIM_PAUSE_AT"
+        assert read_param(link, target, "SIM_TIME", PLANT_COMPONENT) == HOLD_S
+        mission_and_release(link, target)
+        assert loop.run() == "duration reached"
+        reached = [m.seq for m in link.recv() if m.get_type() == "MISSION_ITEM_REACHED"]
+    return np.load(run_dir / "truth.npy"), reached
+
+
+@pytest.mark.slow
+def test_truth_log_is_bit_identical_to_quadsitl_up_lockstep(tmp_path):
+    instance = free_instance()          # the same in both: the plant's seed is seed + instance
+    udp = fly_two_processes(tmp_path / "udp", instance)
+    mem, reached = fly_in_process(tmp_path / "mem", instance)
+    assert udp.dtype == mem.dtype
+    assert len(mem) == round(DURATION_S * 50)          # 50 Hz rows from t = 0
+    # the flight did what the inputs say: took off, then flew the mission's legs
+    assert -mem["p_d_m"].min() > TAKEOFF_M - 0.3
+    assert mem["p_n_m"].max() > 2.5 and mem["p_e_m"].max() > 1.5
+    assert reached and reached[-1] == len(MISSION) - 1, reached
+    assert np.array_equal(udp, mem), _first_difference(udp, mem)
+
+
+def _first_difference(a: np.ndarray, b: np.ndarray) -> str:
+    if len(a) != len(b):
+        return f"{len(a)} rows against {len(b)}"
+    for name in a.dtype.names:
+        k = np.flatnonzero(a[name] != b[name])
+        if len(k):
+            return (f"first difference in {name!r} at row {k[0]} (t = {a['t_s'][k[0]]:.3f} s): "
+                    f"{a[name][k[0]]!r} against {b[name][k[0]]!r}")
+    return "equal"
