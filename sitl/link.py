@@ -163,6 +163,75 @@ class UdpTransport:
         self.sock.close()
 
 
+class AnswerDecoder:
+    """HIL_ACTUATOR_CONTROLS, the autopilot's 250 Hz answer, decoded without pymavlink's
+    parser (about 30 µs a datagram on a busy 2-core VM, against a few µs here).
+
+    Only a datagram that is exactly one unsigned MAVLink 2 frame of that message is
+    decoded here, with its CRC checked against pymavlink's ``crc_extra`` and its payload
+    unpacked with pymavlink's own ``struct`` layout (a truncated payload padded with
+    zeros, as MAVLink 2 says); :meth:`decode` returns None for anything else, which then
+    goes to pymavlink.  The record reads like pymavlink's message for what the server
+    asks of it: ``get_type()``, ``get_srcSystem()``, ``get_srcComponent()`` and the
+    fields.
+    """
+
+    _HEADER = 10
+
+    def __init__(self):
+        from fastcrc.crc16 import mcrf4xx
+        cls = mavlink.MAVLink_hil_actuator_controls_message
+        self._crc = mcrf4xx
+        self._crc_extra = bytes([cls.crc_extra])
+        self._msgid = cls.id
+        self._size = cls.unpacker.size
+        self._unpack = cls.unpacker.unpack
+        self._groups = tuple(zip(cls.ordered_fieldnames, cls.array_lengths))
+        name = cls.msgname
+
+        class Answer:
+            __slots__ = tuple(cls.ordered_fieldnames) + ("_src",)
+
+            def get_type(self):
+                return name
+
+            def get_srcSystem(self):
+                return self._src[0]
+
+            def get_srcComponent(self):
+                return self._src[1]
+
+        self._record = Answer
+
+    def decode(self, data: bytes):
+        n = len(data)
+        if n < self._HEADER + 2 or data[0] != 0xFD or data[2] != 0:   # v2, unsigned
+            return None
+        length = data[1]
+        end = self._HEADER + length + 2
+        if end != n or length > self._size or \
+                (data[7] | (data[8] << 8) | (data[9] << 16)) != self._msgid:
+            return None
+        crc = self._crc(self._crc_extra, self._crc(data[1:end - 2], 0xFFFF))
+        if crc != data[end - 2] | (data[end - 1] << 8):
+            return None                   # pymavlink counts it as a bad frame
+        payload = data[self._HEADER:self._HEADER + length]
+        if length < self._size:
+            payload = payload + bytes(self._size - length)
+        values = self._unpack(payload)
+        rec = self._record()
+        k = 0
+        for field, count in self._groups:
+            if count:
+                setattr(rec, field, list(values[k:k + count]))
+                k += count
+            else:
+                setattr(rec, field, values[k])
+                k += 1
+        rec._src = (data[5], data[6])
+        return rec
+
+
 class UdpLink:
     """MAVLink 2 as (system_id, component_id) over a transport: a UDP socket bound to
     (host, port) unless ``transport`` is given (then host and port are not used)."""
@@ -174,6 +243,7 @@ class UdpLink:
         self.mav = mavlink.MAVLink(_NullFile(), srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.packer = FramePacker(self.mav)
+        self._answers = AnswerDecoder()
         self.counters = LinkCounters()
 
     @property
@@ -236,6 +306,10 @@ class UdpLink:
 
     def parse(self, data: bytes):
         """Decode one datagram; bad frames are counted and skipped."""
+        answer = self._answers.decode(data)
+        if answer is not None:            # the per-frame answer: its fast path
+            self.counters.messages += 1
+            return [answer]
         mav = self.mav
         mav.buf = bytearray()
         mav.buf_index = 0
