@@ -281,6 +281,8 @@ class InProcessLoop:
         self.server.close()
         for g in self._grounds:
             g.port.close()
+        log.info("in-process loop stopped at t=%.3f s: %d frames, %d datagrams to no one",
+                 self.plant.time_s, self.plant.status.frames, self.wire.undelivered)
 
     def __enter__(self) -> "InProcessLoop":
         return self

@@ -6,27 +6,33 @@ The same inputs reach both at the same simulated times:
   ready, on the plant's clock);
 - a ground script, through the autopilot's API link (real UDP and pymavlink for
   the two processes, the in-memory ground link in process): it sets the plant's
-  ``SIM_PAUSE_AT`` to 7 s (routed to the plant's component), and while the
-  simulation is held there uploads a two-waypoint mission, switches to Mission
-  mode and releases the hold; the run ends at the plant's ``--duration``.
+  ``SIM_PAUSE_AT`` (7 s; 10 s with the EKF, which first converges on the ground),
+  routed to the plant's component, and while the simulation is held there uploads
+  a two-waypoint mission, switches to Mission mode and releases the hold; the run
+  ends at the plant's ``--duration``.
 
 Both truth logs (``truth.npy``, every row of the plant's state and commands at
 50 Hz) must be equal, element for element (``np.array_equal``): no tolerance,
 because both run the same arithmetic on the same bytes in the same order.
 
 The two-process run is paced at twice real time (``--speed 2``) only so that the
-ground script's SIM_PAUSE_AT is surely in before 7 simulated seconds (3.5 wall
-seconds for about 1 s of connecting); pacing waits between frames and changes
-nothing in them.  The truth estimator: an EKF run is deterministic too, but a
-lockstep frame resent after a wall-clock time-out feeds its rotor-speed samples
-to the autopilot twice (see the report of issue 15), so only the truth mode is
-immune to the machine's load.
+ground script's SIM_PAUSE_AT is surely in before the hold (3.5 wall seconds or
+more for about 1 s of connecting); pacing waits between frames and changes
+nothing in them.
+
+A lockstep frame the plant resent (no answer within its 50 ms wall-clock
+time-out: a stalled process on a busy machine) is harmless with the truth
+estimator, whose inputs are idempotent, but the autopilot feeds a resent frame's
+RAW_RPM and HIL_GPS to the rotor-speed filter and the EKF a second time before
+it recognises the repeated HIL_SENSOR.  So the EKF comparison holds only for a
+two-process run without resends; with any, it is skipped and says so.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -48,9 +54,9 @@ from sitl.sensors import EARTH_RADIUS_M
 REPO = Path(__file__).resolve().parents[2]
 PLANT_COMPONENT = 25
 SEED = 11
-HOLD_S = 7.0
-DURATION_S = 16.0
 TAKEOFF_M = 2.0
+# estimator -> (the hold's simulated time, the run's duration), s
+FLIGHTS = {"truth": (7.0, 16.0), "ekf": (10.0, 22.0)}
 
 
 def _item(n_m: float, e_m: float, up_m: float) -> WireItem:
@@ -95,12 +101,12 @@ def read_param(link, target: Target, name: str, component: int) -> float:
     raise AssertionError(f"no PARAM_VALUE for {name}")
 
 
-def hold_at(link, target: Target) -> None:
-    assert set_param(link, target, "SIM_PAUSE_AT", HOLD_S, PLANT_COMPONENT) == HOLD_S
+def hold_at(link, target: Target, hold_s: float) -> None:
+    assert set_param(link, target, "SIM_PAUSE_AT", hold_s, PLANT_COMPONENT) == hold_s
 
 
 def mission_and_release(link, target: Target) -> None:
-    """While held at HOLD_S: the mission, Mission mode, and the hold released."""
+    """While held: the mission, Mission mode, and the hold released."""
     transfer = run_transfer(link, Upload(target.system, target.component,
                                          mavlink.MAV_MISSION_TYPE_MISSION, MISSION))
     assert transfer.status is Status.SUCCESS, transfer.reason()
@@ -110,12 +116,14 @@ def mission_and_release(link, target: Target) -> None:
     assert set_param(link, target, "SIM_PAUSE_AT", -1.0, PLANT_COMPONENT) == -1.0
 
 
-def fly_two_processes(run_dir: Path, instance: int) -> np.ndarray:
+def fly_two_processes(run_dir: Path, instance: int, estimator: str) -> tuple[np.ndarray, int]:
+    """The two processes' truth log, and the number of frames the plant resent."""
+    hold_s, duration_s = FLIGHTS[estimator]
     run_dir.mkdir(parents=True)
     state = run_dir / "state"
     argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--speed", "2",
-            "--estimator", "truth", "--seed", str(SEED), "--instance", str(instance),
-            "--duration", str(DURATION_S), "--run-dir", str(run_dir),
+            "--estimator", estimator, "--seed", str(SEED), "--instance", str(instance),
+            "--duration", str(duration_s), "--run-dir", str(run_dir),
             f"--autopilot-arg=--takeoff={TAKEOFF_M}", f"--autopilot-arg=--state-dir={state}"]
     env = dict(os.environ, PYTHONPATH=str(REPO), OPENBLAS_NUM_THREADS="1")
     with open(run_dir / "up.log", "w") as out:
@@ -131,33 +139,37 @@ def fly_two_processes(run_dir: Path, instance: int) -> np.ndarray:
                 hb = link.wait_vehicle(1 + instance, 30.0)
                 assert hb is not None, "no heartbeat on the API link"
                 target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
-                hold_at(link, target)
+                hold_at(link, target, hold_s)
                 deadline = time.monotonic() + 120.0
-                while (t := read_param(link, target, "SIM_TIME", PLANT_COMPONENT)) < HOLD_S:
+                while (t := read_param(link, target, "SIM_TIME", PLANT_COMPONENT)) < hold_s:
                     assert time.monotonic() < deadline, f"not held: SIM_TIME {t}"
                     time.sleep(0.05)
                 # the hold must have been set in time, or the runs differ by the inputs
-                assert t == HOLD_S, f"SIM_PAUSE_AT came too late: held at {t} s"
+                assert t == hold_s, f"SIM_PAUSE_AT came too late: held at {t} s"
                 mission_and_release(link, target)
             assert proc.wait(300) == 0, (run_dir / "up.log").read_text()[-2000:]
         finally:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
                 proc.wait(30)
-    return np.load(run_dir / "truth.npy")
+    # the plant's last line: "... (N frames, B bad datagrams, R rejected, S resent) ..."
+    resent = re.search(r"(\d+) resent\)", (run_dir / "plant.log").read_text())
+    assert resent, "no summary line in the plant's log"
+    return np.load(run_dir / "truth.npy"), int(resent.group(1))
 
 
-def fly_in_process(run_dir: Path, instance: int) -> tuple[np.ndarray, list]:
-    with InProcessLoop.build(seed=SEED, estimator="truth", instance=instance,
+def fly_in_process(run_dir: Path, instance: int, estimator: str) -> tuple[np.ndarray, list]:
+    hold_s, duration_s = FLIGHTS[estimator]
+    with InProcessLoop.build(seed=SEED, estimator=estimator, instance=instance,
                              takeoff_alt_m=TAKEOFF_M, run_dir=run_dir,
-                             duration_s=DURATION_S) as loop:
+                             duration_s=duration_s) as loop:
         link = loop.ground()
         hb = link.wait_vehicle(1 + instance, 30.0)
         assert hb is not None
         target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
-        hold_at(link, target)
+        hold_at(link, target, hold_s)
         assert loop.run() == "held by SIM_PAUSE_AT"
-        assert read_param(link, target, "SIM_TIME", PLANT_COMPONENT) == HOLD_S
+        assert read_param(link, target, "SIM_TIME", PLANT_COMPONENT) == hold_s
         mission_and_release(link, target)
         assert loop.run() == "duration reached"
         reached = [m.seq for m in link.recv() if m.get_type() == "MISSION_ITEM_REACHED"]
@@ -165,16 +177,22 @@ def fly_in_process(run_dir: Path, instance: int) -> tuple[np.ndarray, list]:
 
 
 @pytest.mark.slow
-def test_truth_log_is_bit_identical_to_quadsitl_up_lockstep(tmp_path):
+@pytest.mark.parametrize("estimator", ["truth", "ekf"])
+def test_truth_log_is_bit_identical_to_quadsitl_up_lockstep(tmp_path, estimator):
     instance = free_instance()          # the same in both: the plant's seed is seed + instance
-    udp = fly_two_processes(tmp_path / "udp", instance)
-    mem, reached = fly_in_process(tmp_path / "mem", instance)
+    udp, resent = fly_two_processes(tmp_path / "udp", instance, estimator)
+    mem, reached = fly_in_process(tmp_path / "mem", instance, estimator)
     assert udp.dtype == mem.dtype
-    assert len(mem) == round(DURATION_S * 50)          # 50 Hz rows from t = 0
-    # the flight did what the inputs say: took off, then flew the mission's legs
-    assert -mem["p_d_m"].min() > TAKEOFF_M - 0.3
-    assert mem["p_n_m"].max() > 2.5 and mem["p_e_m"].max() > 1.5
+    assert len(mem) == round(FLIGHTS[estimator][1] * 50)      # 50 Hz rows from t = 0
+    # the flight did what the inputs say: took off, then flew the mission's legs (3 m
+    # north, then 2 m east), each to within a metre: the waypoints' acceptance and, with
+    # the EKF, its GPS-limited position error
+    assert -mem["p_d_m"].min() > TAKEOFF_M - 1.0
+    assert mem["p_n_m"].max() > 2.0 and mem["p_e_m"].max() > 1.0
     assert reached and reached[-1] == len(MISSION) - 1, reached
+    if estimator == "ekf" and resent:
+        pytest.skip(f"the two-process run resent {resent} frames (a process stalled > 50 ms); "
+                    "the autopilot takes a resent frame's RAW_RPM and HIL_GPS twice")
     assert np.array_equal(udp, mem), _first_difference(udp, mem)
 
 
