@@ -20,7 +20,10 @@ Clock modes:
   current frame; a frame without an answer is resent after
   ``resend_timeout_s`` (a lost datagram in either direction), a stale or
   duplicated answer is recognised by its ``time_usec``.  Paced to ``speed``
-  if given, else as fast as both processes go.
+  if given, else as fast as both processes go;
+- stepped: a loop that owns both sides of the link (the in-process loop,
+  ``gcs_tools.inprocess``, on a memory transport) calls the lockstep steps
+  itself, frame by frame (see :class:`PlantServer`).
 
 The plant is its own MAVLink component (system 1 + instance, component
 :data:`COMPONENT_ID`): SIM_* parameters over the PARAM protocol and

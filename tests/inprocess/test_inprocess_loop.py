@@ -63,7 +63,8 @@ def test_sticks_and_parameters_from_a_ground_script(tmp_path):
         # pitch stick forward (x = 600 of 1000), throttle centred: the script sends its
         # sticks at 20 Hz of simulated time, as a joystick would in real time
         for _ in range(60):
-            link.send(link.mav.manual_control_encode(target.system, 600, 0, 500, 0, 0))
+            # pymavlink's own send helper: the MAVLink object's file is the memory wire
+            link.mav.manual_control_send(target.system, 600, 0, 500, 0, 0)
             loop.run_to(loop.time_s + 0.05)
         p1 = loop.plant.x[0:3]
     # in Position mode a forward stick is a forward (north, heading 0) speed: 3 s of it
