@@ -237,7 +237,7 @@ class InProcessLoop:
         """One turn of ``Autopilot.run``'s loop: HIL link, ground links, the face's idle."""
         ap = self.ap
         for msgs, addr in ap.hil.datagrams_pending():
-            ap.handle(msgs, addr)        # the face's HilTap wraps the autopilot's handler
+            ap.hil_datagram(msgs, addr)  # the listeners (the face's HilTap) and the handler
         for link, handler in self._gcs_handlers:
             for msgs, addr in link.datagrams_pending():
                 handler(msgs, addr)

@@ -46,7 +46,7 @@ from pymavlink.dialects.v20 import all as mavlink
 from gcs_tools.inprocess import InProcessLoop
 from gcs_tools.link import Link
 from gcs_tools.mission_transfer import Status, Upload, WireItem, run_transfer
-from gcs_tools.scenarios.session import free_instance
+from gcs_tools.testing import InstanceLease
 from gcs_tools.vehicle import Target, run_command, set_mode_command
 from sitl.plant import DEFAULT_HOME
 from sitl.sensors import EARTH_RADIUS_M
@@ -179,8 +179,10 @@ def fly_in_process(run_dir: Path, instance: int, estimator: str) -> tuple[np.nda
 @pytest.mark.slow
 @pytest.mark.parametrize("estimator", ["truth", "ekf"])
 def test_truth_log_is_bit_identical_to_quadsitl_up_lockstep(tmp_path, estimator):
-    instance = free_instance()          # the same in both: the plant's seed is seed + instance
-    udp, resent = fly_two_processes(tmp_path / "udp", instance, estimator)
+    # the same instance in both: the plant's seed is seed + instance
+    with InstanceLease() as lease:
+        instance = lease.instance
+        udp, resent = fly_two_processes(tmp_path / "udp", instance, estimator)
     mem, reached = fly_in_process(tmp_path / "mem", instance, estimator)
     assert udp.dtype == mem.dtype
     assert len(mem) == round(FLIGHTS[estimator][1] * 50)      # 50 Hz rows from t = 0
