@@ -79,7 +79,12 @@ def test_ekf_hover_holds_the_spot_and_the_voltages_settle(ekf_flight):
     t = truth["t_s"]
     hover = truth[t > reached + 3.0]
     drift = np.hypot(hover["p_n_m"] - hover["p_n_m"][0], hover["p_e_m"] - hover["p_e_m"][0])
-    assert np.max(drift) < 0.5, f"the hover wandered {np.max(drift):.2f} m"
+    # the hold follows the estimate, and the estimate the GPS's slow error (Gauss-Markov,
+    # sigma 0.5 m, tau 60 s, docs/model.md §9): over the 12 s window it changes by
+    # 0.5*sqrt(2*(1 - exp(-12/60))) = 0.30 m per axis (1 sigma); in the plane it exceeds
+    # 1.0 m with probability exp(-1.0**2 / (2 * 0.30**2)) = 0.4 %.  (0.5 m, the bound
+    # before, is exceeded 25 % of the time by that law; a run measured 0.82 m.)
+    assert np.max(drift) < 1.0, f"the hover wandered {np.max(drift):.2f} m"
     assert np.ptp(hover["p_d_m"]) < 0.5
     # the rotor-speed sensor has 1 % noise (3.6 rad/s); the model-based rotor filter keeps
     # it out of the voltages: unfiltered they jittered 0.16 V (3.6 %), filtered 0.035 V
