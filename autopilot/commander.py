@@ -21,6 +21,13 @@ Every method the MAVLink face calls returns an :class:`Outcome`; a refusal
 carries its reason, which is also announced.  What the face may call and read
 is :class:`autopilot.vehicle_api.CommanderApi` (checked member by member by
 ``tests/gcs/test_vehicle_contracts.py``).
+
+Its size (about 750 lines) is that whole surface: every command's admission rule
+(when it is refused and why) sits here, side by side, so that one file says what the
+vehicle accepts in each state.  What the rules rely on lives in its own module: the
+datalink state machine (:mod:`.datalink`), the failsafes (:mod:`.failsafe`), the
+geofence (:mod:`.geofence`), missions and Return (:mod:`.mission`), the flight logic
+and its steps (:mod:`.flight`).
 """
 
 from __future__ import annotations

@@ -24,6 +24,12 @@ HIL link is tapped by a listener on the Autopilot's list
 (:meth:`~autopilot.app.Autopilot.add_hil_listener`, :class:`.router.HilTap`).
 Nothing here runs per control frame except that tap.
 
+Its size (about 650 lines) is the wiring above plus one small handler per MAVLink
+command the face serves (arm, takeoff, modes, home, fence, termination, ...), each
+decoding its parameters and mapping an :class:`Outcome` to MAV_RESULT; the
+protocols themselves (commands, parameters, missions, modes, guided, telemetry,
+heartbeat, signing) live in their own modules of this package.
+
 The face asks the vehicle only what :mod:`autopilot.vehicle_api`'s Protocols
 name: the Autopilot as a :class:`~autopilot.vehicle_api.VehicleHost`, its
 Commander as a :class:`~autopilot.vehicle_api.CommanderApi`, both given to the
