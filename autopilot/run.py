@@ -77,10 +77,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--state-dir", metavar="DIR",
                    help="where parameters persist (default $QUADSITL_STATE_DIR, else "
                         "~/.local/state/quadsitl), in DIR/instance<N>/params.json")
-    g.add_argument("--gcs-port", type=int, default=14550, metavar="PORT",
+    g.add_argument("--gcs-port", type=int, default=None, metavar="PORT",
                    help="UDP port on the remote host the ground-station link sends to "
-                        "(default 14550, where QGroundControl listens; a test harness may "
-                        "listen on a port of its own)")
+                        "(default $QUADSITL_GCS_PORT, else 14550, where QGroundControl "
+                        "listens; a test harness may listen on a port of its own)")
     g.add_argument("--gcs-bind", default="127.0.0.1", metavar="ADDR",
                    help="address the ground-station ports bind to (default loopback)")
 

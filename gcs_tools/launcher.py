@@ -75,9 +75,25 @@ MAX_INSTANCE = 39
 GCS_PORT_INSTANCE = 10
 
 
+def gcs_remote_port() -> int:
+    """The port the vehicles' ground-station links send to: $QUADSITL_GCS_PORT (the
+    autopilot reads the same variable), else 14550."""
+    raw = os.environ.get("QUADSITL_GCS_PORT", "").strip()
+    if not raw:
+        return 14550
+    try:
+        port = int(raw)
+    except ValueError:
+        port = 0
+    if not 1 <= port <= 65535:
+        raise UserError(f"QUADSITL_GCS_PORT={raw!r}: a UDP port is 1..65535")
+    return port
+
+
 def instance_ports(instance: int) -> dict:
     """PX4 SITL's port conventions for instance i."""
-    return {"hil": 4560 + instance, "gcs_remote": 14550, "gcs_local": 18570 + instance,
+    return {"hil": 4560 + instance, "gcs_remote": gcs_remote_port(),
+            "gcs_local": 18570 + instance,
             "api_remote": 14540 + instance, "api_local": 14580 + instance}
 
 

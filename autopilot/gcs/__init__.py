@@ -25,6 +25,7 @@ module              service
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from .face import GcsConfig, GcsFace
@@ -32,12 +33,25 @@ from .face import GcsConfig, GcsFace
 __all__ = ["GcsConfig", "GcsFace", "attach"]
 
 
+def default_gcs_port() -> int:
+    """Where the ground-station link sends without ``--gcs-port``: $QUADSITL_GCS_PORT,
+    else 14550 (where QGroundControl listens).  A test suite points it at a port of its
+    own, so that its vehicles never reach a ground station the user has open."""
+    raw = os.environ.get("QUADSITL_GCS_PORT", "").strip()
+    if not raw:
+        return 14550
+    try:
+        return int(raw)
+    except ValueError:
+        raise ValueError(f"QUADSITL_GCS_PORT={raw!r}: a UDP port is 1..65535") from None
+
+
 def attach(ap, args) -> GcsFace:
     """The face for ``ap``, configured by ``quadsitl autopilot``'s options."""
     from .signing import load_key
     # getattr on the command line's options (not the vehicle): a caller's own Namespace may
     # leave out the face's options, which then take GcsConfig's defaults
-    gcs_port = getattr(args, "gcs_port", None) or 14550
+    gcs_port = getattr(args, "gcs_port", None) or default_gcs_port()
     if not 1 <= gcs_port <= 65535:
         raise ValueError(f"--gcs-port {gcs_port}: a UDP port is 1..65535")
     key = load_key(args.signing_key) if getattr(args, "signing_key", None) else None

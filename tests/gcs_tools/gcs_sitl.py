@@ -18,13 +18,18 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 class Up:
     """One `quadsitl up` process (plant + autopilot per vehicle), stopped by its pid."""
 
-    def __init__(self, run_dir: Path, *args: str, state_dir: Path | None = None):
+    def __init__(self, run_dir: Path, *args: str, state_dir: Path | None = None,
+                 ground_station_port: bool = False):
+        """``ground_station_port``: the vehicles' ground-station links send to 14550, as
+        for a user (the test listens there); else to the test session's own port."""
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.out_path = self.run_dir.parent / f"{self.run_dir.name}-up.out"
         env = dict(os.environ, PYTHONPATH=str(REPO))
         if state_dir is not None:
             env["QUADSITL_STATE_DIR"] = str(state_dir)    # never the user's parameters
+        if ground_station_port:
+            env.pop("QUADSITL_GCS_PORT", None)
         self.argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep",
                      "--run-dir", str(self.run_dir), *args]
         # the instances' locks, so that no lease-taking vehicle (the plugin's, another

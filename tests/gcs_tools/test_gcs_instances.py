@@ -17,7 +17,8 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory):
     base = tmp_path_factory.mktemp("gcs_fleet")
-    up = Up(base / "run", "--instances", "3", "--estimator", "truth", state_dir=base / "state")
+    up = Up(base / "run", "--instances", "3", "--estimator", "truth", state_dir=base / "state",
+            ground_station_port=True)
     text = up.wait_up(timeout=300)
     yield up, text
     up.stop()

@@ -73,6 +73,7 @@ def user_env() -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1",
                PATH=str(BIN) + os.pathsep + os.environ.get("PATH", ""))
     env.pop("PYTHONPATH", None)       # what `pip install .` gives: no checkout on the path
+    env.pop("QUADSITL_GCS_PORT", None)  # a user's shell: the vehicle talks to 14550
     return env
 
 
