@@ -195,7 +195,9 @@ def test_every_reported_altitude_agrees_with_the_estimate(ekf_climbs):
     assert homes
     # the origin (home's altitude plus its depth in the local frame) stays put
     origin_alt = homes[0][1].altitude * 1e-3 + homes[0][1].z
-    assert all(abs(m.altitude * 1e-3 + m.z - origin_alt) < 2e-3 for _, m in homes)
+    off = [(round(ts, 2), m.altitude, round(m.z, 4)) for ts, m in homes
+           if abs(m.altitude * 1e-3 + m.z - origin_alt) >= 2e-3]
+    assert not off, (origin_alt, off[:5])
     # home follows the vehicle only while it is disarmed on the ground (PX4: when the
     # estimate has moved on by more than 1 m, 0.5 m vertically: the EKF's horizontal
     # estimate wanders with the GPS on the ground) and moves to where the vehicle stands
