@@ -237,6 +237,17 @@ class Autopilot:
             on_hil(msgs)
 
     def handle(self, msgs, addr) -> None:
+        # A resent lockstep frame (the plant got no answer): the same bytes again, recognised
+        # by the HIL_SENSOR that closes it. Only the answer is sent again; its RAW_RPM,
+        # HIL_GPS, ... were used the first time and must not reach the rotor filter or the
+        # EKF twice (a second GPS fix fused, a second rotor correction: a run with a resend
+        # would differ from one without).
+        for m in reversed(msgs):          # the HIL_SENSOR is the last message of a frame
+            if m.get_type() == "HIL_SENSOR":
+                if m.time_usec <= self.last_frame_us:
+                    self.on_frame(m)
+                    return
+                break
         for m in msgs:
             kind = m.get_type()
             if kind == "RAW_RPM":
