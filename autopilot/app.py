@@ -342,10 +342,12 @@ class Autopilot:
             self.rotor_filter.predict(np.minimum(u, self.v_bus), dt)
         if self._gap_pending:
             self._gap_pending = False
-            # a good estimate after a gap: the attitude (kept across it) and, for the EKF,
-            # a 3D fix to re-initialise position and velocity from (GPS is always stale
-            # at this frame, so the EKF's own position check cannot pass yet)
-            good = self.source.attitude_ok() and (
+            # a good estimate after a gap: a good attitude going into it and, for the EKF,
+            # a 3D fix to re-initialise position and velocity from. The EKF's own checks
+            # cannot pass at this frame: its covariances have just grown by what the gap
+            # allows, and the GPS is stale; the measurements bring them back within a
+            # second (autopilot/estimator.py, "Sensor gaps").
+            good = self._attitude_ok_before_gap and (
                 self.use_truth or (self.gps_fix_type or 0) >= 3)
             self.commander.sensor_gap(self.gap_s, good)
         self.commander.update()
@@ -376,6 +378,7 @@ class Autopilot:
         self.gap_s = (step_us - self.frame_period_us) * 1e-6
         self.gap_end_s = t_us * 1e-6
         log.warning("t=%.3f s: no sensor frames for %.3f s", t_us * 1e-6, self.gap_s)
+        self._attitude_ok_before_gap = self.source.attitude_ok()
         self.source.after_gap(self.gap_s)
         if not self.use_truth:
             self.truth.after_gap(self.gap_s)
@@ -498,3 +501,4 @@ class Autopilot:
     _spin_until = 0.0
     _rpm_fresh = False
     _gap_pending = False
+    _attitude_ok_before_gap = False

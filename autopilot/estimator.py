@@ -58,6 +58,33 @@ Wiring
         ▲ baro altitude, buffered with its IMU frame; v = 0 at rest without GPS
 
 
+Sensor gaps
+-----------
+A step between IMU frames longer than ``imu_dt_max_s`` (or one the caller announces
+with ``reset_after_gap``, having seen the frames stop) is a gap: nothing was measured
+in it, and the vehicle may have done anything its motors allowed (in a lockstep gap
+they hold the last command for 0.5 s, then stop).  As a flight EKF does over an
+outage, the filter propagates honestly and lets the measurements re-initialise it:
+
+* the attitude turns over the whole gap at the mean of the rates at its two ends, and
+  each attitude error variance grows by (``gap_rate_sigma_rad_s`` · gap)², capped;
+* position and velocity are predicted over it on the mean of the accelerations at its
+  ends, and their variances grow by what an unobserved acceleration of
+  ``gap_accel_sigma_m_s2`` could have done (v by a·gap, p by a·gap²/2);
+* so the first barometer sample and GPS fixes after the gap pass their gates and
+  re-initialise height, position and velocity with a gain near 1 within 0.1-0.3 s, and
+  the GPS tilt window, with its gain near 1 too, takes the tilt error out at the first
+  window (a multirotor's accelerometer points along its thrust: hovering on a wrong
+  tilt it reads level, so only the GPS velocity change shows that error).  Fixes
+  measured inside the gap are dropped (no state there); the baro offset, the GPS
+  altitude error and the biases are kept (they do not change in seconds).
+
+Re-levelling from the accelerometer alone, as at the alignment, is not done: right
+after a gap the vehicle is falling or catching itself, and in hover its
+accelerometer cannot tell a tilt from an acceleration (above).  The gravity direction
+is fused as on every frame, with the grown covariance.
+
+
 Parts (``autopilot/estimation/``)
 ---------------------------------
 This module is the façade: it checks the inputs at the wire, keeps the clock
@@ -130,6 +157,7 @@ class Estimator:
     def _start(self, home: tuple[float, float, float, float] | None) -> None:
         p = self._prm
         self._t_imu: float | None = None
+        self._gap_announced = False               # reset_after_gap: the next frame ends a gap
         self._aligned = False
         self._mon = HealthMonitor(p)
         self._align = AlignmentWindow()
@@ -144,20 +172,11 @@ class Estimator:
         self._start(self._nav.home if keep_home else None)
 
     def reset_after_gap(self, gap_s: float) -> None:
-        """The sensor frames stopped for ``gap_s`` seconds (the caller saw the time step).
-
-        The IMU propagation across the gap is capped as for any late frame
-        (``imu_dt_max_s``), so position and velocity are stale by up to ``gap_s`` of
-        unobserved motion.  Rather than gate the next fixes against that state (and
-        reset only after ``gps_reset_after_s`` of rejections), horizontal and vertical
-        position and velocity are re-initialised from the next GPS fix, as at the first
-        one; attitude and biases are kept (the gyro drift over a few seconds is small).
-        """
+        """The caller saw the sensor frames stop for ``gap_s`` seconds: the next IMU frame
+        ends a gap even if its step is not longer than ``imu_dt_max_s`` (a longer step is
+        one anyway).  See "Sensor gaps" in the module docstring for what a gap does."""
         if gap_s > 0.0:
-            nav = self._nav
-            nav.gps_h_rejected_since = -math.inf
-            nav.gps_d_rejected_since = -math.inf
-            nav.gps_pending.clear()          # fixes measured before the gap
+            self._gap_announced = True
 
     def set_home(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
         """Set the NED origin (lat, lon in degrees, alt m MSL); shifts an estimate already made."""
@@ -212,6 +231,7 @@ class Estimator:
             self._mon.count("imu_range")
             return
         t_prev = self._t_imu
+        gap = False
         if t_prev is None:
             dt = 0.0
         else:
@@ -219,9 +239,10 @@ class Estimator:
             if dt <= 0.0:
                 self._mon.count("imu_time")
                 return
-            if dt > p.imu_dt_max_s:
+            if dt > p.imu_dt_max_s or self._gap_announced:
                 self._mon.count("imu_gap")
-                dt = p.imu_dt_max_s
+                gap = True
+        self._gap_announced = False
         self._t_imu = t
         mag = None
         if mag_b is not None:
@@ -258,12 +279,18 @@ class Estimator:
         f2 = fx * fx + fy * fy + fz * fz
 
         # ---- attitude: prediction, then the measurements (accumulated, injected once) ----
-        R = att.predict(wx, wy, wz, dt)
+        if gap:
+            R = att.predict_across_gap(wx, wy, wz, dt, t)
+            _LOG.info("t=%.3f s: IMU gap of %.3f s: attitude, velocity and position "
+                      "uncertainties grown, re-initialised from the next measurements", t, dt)
+        else:
+            R = att.predict(wx, wy, wz, dt)
         dxa = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         fused = False
         fn = math.sqrt(f2)
         dev = abs(fn - p.gravity_m_s2)
-        if dev < p.accel_norm_max_error_m_s2 and fn > 0.0:
+        if dev < p.accel_norm_max_error_m_s2 and fn > 0.0 and not (
+                att.gap_end_s is not None and att.gravity_waits(t, nav.gps_vel_recent(t))):
             a_man = nav.manoeuvre_accel(R, att.w_b, t)
             fused |= att.fuse_gravity(dxa, R, fx, fy, fz, fn, dev, a_man, t)
         if mag is not None:
@@ -272,14 +299,15 @@ class Estimator:
             R = att.inject(dxa)
         # at rest: the IMU still on every frame (checked now, used at the horizon)
         ox, oy, oz = att.w_b
-        if dev < p.at_rest_accel_max_m_s2 and ox * ox + oy * oy + oz * oz < self._rest_w2:
+        if (dev < p.at_rest_accel_max_m_s2 and ox * ox + oy * oy + oz * oz < self._rest_w2
+                and not gap):
             if nav.still_since is None:
                 nav.still_since = t
         else:
             nav.still_since = None
 
         # ---- navigation: rotate the specific force, predict now, buffer, run the horizon ---
-        nav.advance(t, dt, R, fx, fy, fz, baro)
+        nav.advance(t, dt, R, fx, fy, fz, baro, gap)
 
     def update_gps(self, t_s: float, lat_deg: float, lon_deg: float, alt_m: float,
                    vel_ned: Sequence[float], fix_type: int, satellites: int,

@@ -64,11 +64,12 @@ class AttitudeFilter:
     window takes out again; ``heading_known`` once a magnetometer heading was used.
     ``accel_rejected_since`` / ``mag_rejected_since``: when the gate started rejecting
     that measurement (None: it is accepted), for fusing it anyway after
-    ``accel_force_after_s`` / ``mag_force_after_s``.
+    ``accel_force_after_s`` / ``mag_force_after_s``.  ``gap_end_s``: when a sensor gap
+    ended, until the GPS tilt window has re-observed the tilt (None: no gap pending).
     """
 
     __slots__ = ("_prm", "_mon", "q", "bg", "ba", "P", "w_b", "corr", "heading_known",
-                 "accel_rejected_since", "mag_rejected_since")
+                 "accel_rejected_since", "mag_rejected_since", "gap_end_s")
 
     def __init__(self, params: EstimatorParams, monitor: HealthMonitor) -> None:
         self._prm = params
@@ -82,6 +83,7 @@ class AttitudeFilter:
         self.heading_known = False
         self.accel_rejected_since: float | None = None
         self.mag_rejected_since: float | None = None
+        self.gap_end_s: float | None = None      # a gap ended then; no GPS tilt window since
 
     def start(self, q_ned_b, with_mag: bool, gyro_bias_b: list[float],
               gyro_bias_sigma_rad_s: float) -> None:
@@ -114,6 +116,60 @@ class AttitudeFilter:
             self._propagate(R, dt)
             return R
         return dcm_from_quat(q0, q1, q2, q3)
+
+    def predict_across_gap(self, wx: float, wy: float, wz: float, gap_s: float,
+                           t: float) -> tuple:
+        """No IMU frames for ``gap_s``: q turns at the mean of the rates at the gap's two
+        ends (the previous frame's ``w_b`` and this one's, the best guess without samples),
+        P is propagated over the gap and each attitude error variance grows by what an
+        unobserved departure of ``gap_rate_sigma_rad_s`` from that mean turns in the gap
+        (capped at ``gap_attitude_sigma_max_rad``); returns R_ned_b.
+
+        The gravity direction, the magnetic heading and above all the GPS tilt window
+        (which a multirotor needs: its accelerometer points along the thrust, so a hover
+        on a wrong tilt looks level to it) then correct the attitude with the gain that
+        uncertainty calls for, instead of the small one of a converged filter (a 7° error
+        took 5 s to leave before).
+        """
+        p = self._prm
+        bg = self.bg
+        ox0, oy0, oz0 = self.w_b
+        ox, oy, oz = wx - bg[0], wy - bg[1], wz - bg[2]
+        mx, my, mz = 0.5 * (ox0 + ox), 0.5 * (oy0 + oy), 0.5 * (oz0 + oz)
+        self.w_b = (ox, oy, oz)
+        q0, q1, q2, q3 = quat_multiply_unit(*self.q, *quat_from_rotvec(mx * gap_s, my * gap_s,
+                                                                      mz * gap_s))
+        self.q = [q0, q1, q2, q3]
+        R = dcm_from_quat(q0, q1, q2, q3)
+        self._propagate(R, gap_s)
+        s = min(p.gap_rate_sigma_rad_s * gap_s, p.gap_attitude_sigma_max_rad)
+        P = self.P
+        for i in (0, 1, 2):
+            P[i][i] += s * s
+        # whatever was being rejected is judged again against the grown covariance
+        self.accel_rejected_since = None
+        self.mag_rejected_since = None
+        self.gap_end_s = t
+        return R
+
+    def gravity_waits(self, t: float, gps_vel_recent: bool) -> bool:
+        """After a gap the gravity direction waits for the GPS tilt window.
+
+        With the grown tilt covariance it would otherwise take the thrust direction for
+        the vertical within a few frames, and a vehicle catching itself after a gap is
+        accelerating: in a synthetic straight flight it left a 4.5° error that the filter
+        then held with a 0.45° σ.  The window's exact kinematics set the tilt instead
+        (:meth:`fuse_gps_tilt` ends the wait).  Without GPS velocity, the gravity
+        direction is the only tilt source: it waits at most ``gps_timeout_s`` after the
+        gap, and not while no GPS velocity is fused.
+        """
+        since = self.gap_end_s
+        if since is None:
+            return False
+        if gps_vel_recent or t - since < self._prm.gps_timeout_s:
+            return True
+        self.gap_end_s = None
+        return False
 
     def _propagate(self, R, dt: float) -> None:
         """P ← Φ P Φᵀ + Q, Φ = [[I, −R dt, 0], [0, I, 0], [0, 0, I]] for [δθ_ned, δb_g, δb_a]."""
@@ -332,5 +388,6 @@ class AttitudeFilter:
         self._mon.note_ratio("gps_tilt", max(r1, r2), t_m)
         if ok1 or ok2:
             self.inject(dxa)
+            self.gap_end_s = None
         if not (ok1 and ok2):
             self._mon.gate_count("gps_tilt")

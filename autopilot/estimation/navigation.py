@@ -173,6 +173,11 @@ class NavFilter:
                 x[2][3] -= dd        # baro_alt = −p_d + o is invariant
         self.home = new
 
+    def gps_vel_recent(self, t: float) -> bool:
+        """A GPS velocity was fused within ``gps_timeout_s`` of ``t``."""
+        tv = self.t_gps_vel_fused
+        return tv is not None and t - tv < self._prm.gps_timeout_s
+
     def manoeuvre_accel(self, R, w_b, t: float) -> float:
         """Kinematic acceleration magnitude the gravity measurement must not see, m/s².
 
@@ -199,18 +204,26 @@ class NavFilter:
         return math.sqrt(a2)
 
     def advance(self, t: float, dt: float, R, fx: float, fy: float, fz: float,
-                baro: float | None) -> None:
+                baro: float | None, gap: bool = False) -> None:
         """One IMU frame: rotate the specific force, predict now, buffer, run the horizon.
 
         ``R`` = R_ned_b after this frame's attitude update, ``f*`` the specific force
         less the accelerometer bias (body, m/s²), ``baro`` the pressure altitude (m) or None.
+        ``gap``: the frame ends a sensor gap of ``dt``; the prediction over it uses the
+        mean of the accelerations at its two ends (the horizon inflates the covariances,
+        see :meth:`_horizon_step`).
         """
         p = self._prm
         self.t_now = t
         an = R[0] * fx + R[1] * fy + R[2] * fz
         ae = R[3] * fx + R[4] * fy + R[5] * fz
         ad = R[6] * fx + R[7] * fy + R[8] * fz + p.gravity_m_s2
-        self.a_rot = (an, ae, ad)
+        if gap:
+            a0 = self.a_rot
+            self.a_rot = (an, ae, ad)
+            an, ae, ad = 0.5 * (a0[0] + an), 0.5 * (a0[1] + ae), 0.5 * (a0[2] + ad)
+        else:
+            self.a_rot = (an, ae, ad)
         if dt > 0.0:
             h2 = 0.5 * dt * dt
             alpha = dt / (p.accel_manoeuvre_filter_tau_s + dt)
@@ -222,7 +235,7 @@ class NavFilter:
                 lp[i] += alpha * (acc - lp[i])
         corr = self._att.corr
         buf = self.buf
-        buf.append(ImuFrame(t, dt, an, ae, ad, baro, corr[0], corr[1], corr[2]))
+        buf.append(ImuFrame(t, dt, an, ae, ad, baro, corr[0], corr[1], corr[2], gap))
         t_release = t - p.gps_delay_s + 1e-9
         while buf and buf[0].t_s <= t_release:
             self._horizon_step(buf.popleft())
@@ -230,6 +243,7 @@ class NavFilter:
     def _horizon_step(self, e: ImuFrame) -> None:
         """Advance the delayed filter over one buffered frame, then fuse what is due."""
         t_e, dt, an, ae, ad = e.t_s, e.dt_s, e.a_n_m_s2, e.a_e_m_s2, e.a_d_m_s2
+        p = self._prm
         if dt > 0.0:
             h2 = 0.5 * dt * dt
             for x, a in zip(self.xd, (an, ae, ad)):
@@ -237,7 +251,9 @@ class NavFilter:
                 x[0] += x[1] * dt + acc * h2
                 x[1] += acc * dt
             self.xd[2][4] *= 1.0 - dt * self._inv_tau_gps_alt        # g: Gauss-Markov
-            self._propagate_cov(dt)
+            self._propagate_cov(dt, self._tilt_accel_q())
+            if e.gap:
+                self._across_gap(dt)
             w = self.window
             if w is not None:
                 w.fdt_n_m_s += an * dt
@@ -253,14 +269,42 @@ class NavFilter:
         if ss is not None and t_e - self.t_zero_vel >= self._prm.zero_velocity_interval_s:
             self._zero_velocity(ss, t_e)
         pend = self.gps_pending
-        while pend and pend[0].t_meas_s <= t_e + 0.5 * dt + 1e-9:
+        # a fix is fused at the frame nearest its measurement time; after a gap only one
+        # measured within half a frame of its end (there is no state inside the gap)
+        half = 0.5 * (min(dt, p.imu_dt_max_s) if e.gap else dt)
+        oldest = t_e - (half if e.gap else p.gps_stale_s)
+        while pend and pend[0].t_meas_s <= t_e + half + 1e-9:
             gm = pend.popleft()
-            if gm.t_meas_s < t_e - self._prm.gps_stale_s:
-                # measured well before the horizon (queued before the alignment, or an
+            if gm.t_meas_s < oldest - 1e-9:
+                # measured well before the horizon (queued before the alignment, or in an
                 # IMU outage): fusing it now would put an old position at the wrong time
                 self._mon.count("gps_stale")
                 continue
             self._fuse_gps(gm, t_e)
+
+    def _across_gap(self, gap_s: float) -> None:
+        """The horizon crossed a sensor gap of ``gap_s`` (propagated on the mean of the
+        accelerations at its ends): the position and velocity covariances grow by what an
+        unobserved acceleration of ``gap_accel_sigma_m_s2`` per axis could have done in it,
+        δv = a·gap, δp = a·gap²/2 (fully correlated).  The first measurements after the
+        gap then pass their gates and re-initialise p and v with a gain near 1 (the baro
+        the height within its noise, the GPS the rest), instead of being rejected against
+        a stale state until the reset after ``gps_reset_after_s``.  The baro offset, the
+        GPS altitude error and the acceleration errors are kept: they do not change in
+        seconds.  The GPS tilt window restarts; zero-velocity waits for stillness again.
+        """
+        p = self._prm
+        s2 = p.gap_accel_sigma_m_s2 ** 2
+        g2 = gap_s * gap_s
+        add_pp, add_pv, add_vv = s2 * g2 * g2 / 4.0, s2 * g2 * gap_s / 2.0, s2 * g2
+        for P in (self.Ph, self.Pv):
+            P[0][0] += add_pp
+            P[0][1] += add_pv
+            P[1][0] += add_pv
+            P[1][1] += add_vv
+        self.window = None
+        self.gps_h_rejected_since = None
+        self.gps_d_rejected_since = None
 
     def _zero_velocity(self, still_since: float, t_e: float) -> None:
         """At rest without GPS velocity: fuse v_ned = 0 (as EKF2's zero-velocity update).
@@ -295,7 +339,23 @@ class NavFilter:
         self.apply(2, [k * y for k in K], t_e)
         self.n_zero_vel += 1
 
-    def _propagate_cov(self, dt: float) -> None:
+    def _tilt_accel_q(self) -> float:
+        """Velocity noise density (m²/s³) from an attitude filter less sure of its tilt than
+        converged (after a gap): the tilt error ε puts g·ε into a_rot on N and E until the
+        GPS tilt window sees it, about ``gps_tilt_window_s`` later, so its excess variance
+        over ``converged_tilt_sigma_rad`` counts as white acceleration noise of density
+        g²·(σ² − σ_conv²)·T_window.  Zero for a converged filter (its tilt noise is in
+        ``nav_accel_noise_m_s2_rthz``).  Without it the GPS velocity is gated out while a
+        tilt error drives the velocity off; putting it into b instead left b wrong once the
+        tilt was corrected (2.7 m/s velocity error, 3.5 s of rejections, measured)."""
+        p = self._prm
+        Pa = self._att.P
+        excess = 0.5 * (Pa[0][0] + Pa[1][1]) - p.converged_tilt_sigma_rad ** 2
+        if excess <= 0.0:
+            return 0.0
+        return p.gravity_m_s2 ** 2 * excess * p.gps_tilt_window_s
+
+    def _propagate_cov(self, dt: float, qv_h_extra: float = 0.0) -> None:
         """P ← Φ P Φᵀ + Q for [p, v, b] (and o, g on D) with p' = v, v' = a − b, o' = w_o,
         g' = −g/τ + w_g (the exponential to first order: dt/τ ≤ 1e-4).
 
@@ -323,6 +383,7 @@ class NavFilter:
             P1[1] = m11 - dt * m12 + qv
             P1[2] = P2[1] = m12
             if len(P0) == 3:
+                P1[1] += qv_h_extra * dt
                 P2[2] = p22 + qbh * dt
                 continue
             P2[2] = p22 + qbd * dt

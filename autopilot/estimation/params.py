@@ -178,8 +178,24 @@ class EstimatorParams:
         1.0, "s", 0.0, 600.0,
         "converged: each checked measurement has test ratios over at least this long")
 
+    # --- sensor gaps: no IMU frames for a while (see autopilot/estimator.py) --------------------
+    imu_dt_max_s: float = _param(
+        0.05, "s", 1e-3, 1.0,
+        "a longer step between IMU frames is a gap (or one the caller announces): propagated "
+        "at the mean of the rates and accelerations at its two ends, covariances inflated")
+    gap_rate_sigma_rad_s: float = _param(
+        0.1, "rad/s", 0.0, 10.0,
+        "1σ per axis of the unobserved body rate's departure from that mean over a gap: the "
+        "attitude 1σ grows by this × the gap")
+    gap_attitude_sigma_max_rad: float = _param(
+        0.5, "rad", 0.01, 3.2, "at most this is added to the attitude 1σ per axis by a gap")
+    gap_accel_sigma_m_s2: float = _param(
+        9.81, "m/s^2", 0.0, 100.0,
+        "1σ per axis of the unobserved acceleration's departure from that mean over a gap (g: "
+        "the motors may have stopped): velocity 1σ grows by this × the gap, position by "
+        "this × gap²/2")
+
     # --- input sanity (checked at the wire) ----------------------------------------------
-    imu_dt_max_s: float = _param(0.05, "s", 1e-3, 1.0, "longer IMU gaps propagate at most this")
     accel_max_m_s2: float = _param(160.0, "m/s^2", 10.0, 2000.0, "‖f‖ above is rejected (16 g)")
     gyro_max_rad_s: float = _param(35.0, "rad/s", 1.0, 200.0, "‖w‖ above is rejected (2000 °/s)")
     mag_max_gauss: float = _param(4.0, "G", 0.1, 100.0, "‖m‖ above is rejected")

@@ -68,15 +68,17 @@ class ImuFrame:
 
     ``a_*_m_s2``: the specific force rotated to NED plus gravity (a_rot_ned, m/s²);
     ``corr_*_rad``: the attitude corrections injected so far (Σ δθ_ned, rad), which the
-    GPS tilt window integrates to take out what was corrected since its start.
+    GPS tilt window integrates to take out what was corrected since its start;
+    ``gap``: the frame ends a sensor gap (``dt_s`` is the whole gap, the accelerations
+    the mean of its two ends).
     """
 
     __slots__ = ("t_s", "dt_s", "a_n_m_s2", "a_e_m_s2", "a_d_m_s2", "baro_alt_m",
-                 "corr_n_rad", "corr_e_rad", "corr_d_rad")
+                 "corr_n_rad", "corr_e_rad", "corr_d_rad", "gap")
 
     def __init__(self, t_s: float, dt_s: float, a_n_m_s2: float, a_e_m_s2: float,
                  a_d_m_s2: float, baro_alt_m: float | None, corr_n_rad: float,
-                 corr_e_rad: float, corr_d_rad: float) -> None:
+                 corr_e_rad: float, corr_d_rad: float, gap: bool = False) -> None:
         self.t_s = t_s
         self.dt_s = dt_s
         self.a_n_m_s2 = a_n_m_s2
@@ -86,6 +88,7 @@ class ImuFrame:
         self.corr_n_rad = corr_n_rad
         self.corr_e_rad = corr_e_rad
         self.corr_d_rad = corr_d_rad
+        self.gap = gap
 
 
 class GpsFix:
