@@ -14,8 +14,9 @@ same answer again), so the plant never stalls.
 
 Sensor gaps: a frame whose ``time_usec`` is more than :data:`GAP_FRAMES`
 frame periods after the previous one ends a gap (frames lost, or not sent).
-The estimator is told (it must not extrapolate a stale state: the EKF
-re-initialises position and velocity from the next GPS fix), the control step
+The estimator is told (it must not extrapolate a stale state: the EKF grows its
+covariances by what the gap allows and re-initialises from the next baro sample,
+GPS fixes and GPS tilt window; autopilot/estimator.py, "Sensor gaps"), the control step
 runs with one nominal frame period (its integrators never see the gap), and the
 commander announces it and holds, or descends without position feedback when
 the estimate is not good (:meth:`autopilot.commander.Commander.sensor_gap`).

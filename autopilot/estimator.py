@@ -72,17 +72,22 @@ outage, the filter propagates honestly and lets the measurements re-initialise i
   ends, and their variances grow by what an unobserved acceleration of
   ``gap_accel_sigma_m_s2`` could have done (v by a·gap, p by a·gap²/2);
 * so the first barometer sample and GPS fixes after the gap pass their gates and
-  re-initialise height, position and velocity with a gain near 1 within 0.1-0.3 s, and
-  the GPS tilt window, with its gain near 1 too, takes the tilt error out at the first
-  window (a multirotor's accelerometer points along its thrust: hovering on a wrong
-  tilt it reads level, so only the GPS velocity change shows that error).  Fixes
-  measured inside the gap are dropped (no state there); the baro offset, the GPS
-  altitude error and the biases are kept (they do not change in seconds).
+  re-initialise height, position and velocity with a gain near 1 (once the delayed
+  horizon has crossed the gap, 0.1 s after it), with no reset and nothing gated out;
+  fixes measured inside the gap are dropped (no state there); the baro offset, the GPS
+  altitude error and the biases are kept (they do not change in seconds);
+* the tilt is re-observed by the GPS tilt window, with a gain near 1 too, at the first
+  window after the gap (0.6 s after it in a 1 s lockstep gap at 10 m: a 12.5° error
+  went to 0.2°).  Until then the gravity direction waits (a vehicle catching itself
+  after a gap is accelerating, and with the grown covariance the accelerometer would
+  take its thrust for the vertical; it waits at most ``gps_timeout_s`` without GPS),
+  and the tilt's excess variance counts as velocity noise on N and E, so the GPS
+  velocity is not gated out while the tilt error drives the velocity off.
 
 Re-levelling from the accelerometer alone, as at the alignment, is not done: right
-after a gap the vehicle is falling or catching itself, and in hover its
-accelerometer cannot tell a tilt from an acceleration (above).  The gravity direction
-is fused as on every frame, with the grown covariance.
+after a gap the vehicle is falling or catching itself, and a multirotor's accelerometer
+points along its thrust: hovering on a wrong tilt it reads level, so only the GPS
+velocity change shows that error.
 
 
 Parts (``autopilot/estimation/``)

@@ -184,9 +184,10 @@ class EstimatorParams:
         "a longer step between IMU frames is a gap (or one the caller announces): propagated "
         "at the mean of the rates and accelerations at its two ends, covariances inflated")
     gap_rate_sigma_rad_s: float = _param(
-        0.1, "rad/s", 0.0, 10.0,
+        0.2, "rad/s", 0.0, 10.0,
         "1σ per axis of the unobserved body rate's departure from that mean over a gap: the "
-        "attitude 1σ grows by this × the gap")
+        "attitude 1σ grows by this × the gap (a 1 s lockstep gap in hover, motors held 0.5 s "
+        "then cut: the pitch turned 0.22 rad more than the mean of the end rates said)")
     gap_attitude_sigma_max_rad: float = _param(
         0.5, "rad", 0.01, 3.2, "at most this is added to the attitude 1σ per axis by a gap")
     gap_accel_sigma_m_s2: float = _param(

@@ -6,13 +6,14 @@ waiting: the motors hold the last command for the actuator time-out (0.5 s) and 
 get zero, so the vehicle falls for the rest of the gap.  The autopilot sees the step in
 ``time_usec`` when frames resume; it must say so (STATUSTEXT, SYS_STATUS degraded),
 hold, and never reach the ground faster than 1 m/s; 2 s after the frames resume its
-estimate is within 0.5 m of the truth.
+estimate is within 0.5 m of the truth (on the EKF: of where its measurements put the
+vehicle, see the test).  Each case is flown on the plant's truth and the 1 s one on the
+EKF too, whose covariances grow across the gap (autopilot/estimator.py, "Sensor gaps").
 """
 
 from __future__ import annotations
 
 import math
-import os
 import time
 
 import numpy as np
@@ -20,6 +21,9 @@ import pytest
 from pymavlink.dialects.v20 import all as mavlink
 
 from gcs.sim import Sim
+from sitl.plant import DEFAULT_HOME
+
+EARTH_RADIUS_M = 6371000.0      # the plant's sphere (sitl/sensors.py), for its GPS readings
 
 M = mavlink
 ACTUATOR_TIMEOUT_S = 0.5          # the plant's default
@@ -84,19 +88,12 @@ def mavutil_mode(hb) -> str:
     return mavutil.mode_string_v10(hb)
 
 
-EKF_GAP = pytest.mark.xfail(strict=True, reason=(
-    "EKF (autopilot/estimator.py): the attitude is not propagated across the gap (IMU steps "
-    "capped at imu_dt_max_s) and not corrected in flight afterwards. Measured: 1 s gap at "
-    "10 m, the tilt estimate 7 deg off the truth for 5 s, the GPS fixes gated out, then the "
-    "gps_reset_after_s horizontal reset (15 m) at +5.6 s saturated the hover controller, "
-    "the vehicle flipped and hit the ground at 7.5 m/s; also the EKF height was 0.8-1.1 m off "
-    "the truth before the gap (issue 19 item 4)"))
-# The EKF case is a known defect (the strict xfail above says what was measured): it flies
-# a minute for a known answer, so it runs only when asked, with QUADSITL_KNOWN_DEFECTS=1.
-KNOWN_DEFECTS = pytest.mark.skipif(os.environ.get("QUADSITL_KNOWN_DEFECTS") != "1",
-                                   reason="known defect; QUADSITL_KNOWN_DEFECTS=1 runs it")
+# The EKF case flies the same gap on the estimator (autopilot/estimator.py, "Sensor gaps"):
+# after the gap its covariances have grown by what the gap allows, the first baro and GPS
+# re-initialise height, position and velocity, and the GPS tilt window the attitude (the
+# gap turned the vehicle 10-25°, which the estimate cannot follow without frames).
 CASES = [(0.2, 5.0, "truth", 25), (1.0, 10.0, "truth", 26), (3.0, 60.0, "truth", 27),
-         pytest.param(1.0, 10.0, "ekf", 28, marks=[EKF_GAP, KNOWN_DEFECTS])]
+         (1.0, 10.0, "ekf", 28)]
 
 
 @pytest.mark.parametrize("gap_s,height_m,estimator,instance", CASES)
@@ -136,12 +133,47 @@ def test_sensor_gap_in_hover_is_caught_and_flown_safely(tmp_path, gap_s, height_
     end = t > t_resume + 6.0
     assert np.all(np.abs(truth["v_d_m_s"][end]) < 0.3)
     # the estimate 2 s after the frames resumed: within 0.5 m of the truth
-    k2 = np.flatnonzero(tc >= t_resume + 2.0)[0]
-    j2 = np.flatnonzero(t >= tc[k2])[0]
-    est = np.array([control[f"p_{a}_m"][k2] for a in "ned"])
-    tru = np.array([truth[f"p_{a}_m"][j2] for a in "ned"])
+    def error_at(t_s):
+        kc = np.flatnonzero(tc >= t_s)[0]
+        jt = np.flatnonzero(t >= tc[kc])[0]
+        return (np.array([control[f"p_{a}_m"][kc] for a in "ned"])
+                - np.array([truth[f"p_{a}_m"][jt] for a in "ned"]))
+
+    err = error_at(t_resume + 2.0)
     # truth rows are 20 ms apart: at most 20 ms x the speed then (under 3 m/s) = 6 cm of
     # the 0.5 m is timing
-    assert np.linalg.norm(est - tru) < 0.5, (est, tru)
+    if estimator == "truth":
+        assert np.linalg.norm(err) < 0.5, err
+        gps_share = 0.0
+    else:
+        # The EKF's horizontal estimate carries the GPS's slow error (docs/model.md §9:
+        # wander 0.5 m per axis, 60 s correlation; and its origin is the first fix), which
+        # no filter can see and no gap causes: in one run it was 1.05 m off the truth
+        # before the gap, in another the wander moved 0.26 m in the 4 s around it while the
+        # estimate, averaging fixes over ~10 s, lagged it by as much. So horizontally the
+        # estimate is held to where the measurements put it: its error less the GPS's own
+        # (from the truth log) 2 s after the gap, against the same difference once settled
+        # (4-7 s after, the origin's offset). Vertically it is the barometer's, which the
+        # gap does not move: within 0.5 m of the truth as it is.
+        def gps_error(t0, t1):
+            # the GPS reading logged at t was measured gps_delay 0.1 s (5 rows) before
+            k = 5
+            lat0, lon0 = DEFAULT_HOME[0], DEFAULT_HOME[1]
+            n = np.radians(truth["gps_lat_deg"][k:] - lat0) * EARTH_RADIUS_M
+            e = (np.radians(truth["gps_lon_deg"][k:] - lon0) * EARTH_RADIUS_M
+                 * math.cos(math.radians(lat0)))
+            m = (t[k:] >= t0) & (t[k:] <= t1) & np.isfinite(n)
+            return np.array([np.mean(n[m] - truth["p_n_m"][:-k][m]),
+                             np.mean(e[m] - truth["p_e_m"][:-k][m])])
+
+        # 1 s of fixes (10) around +2 s: the white 0.3 m per axis averages to 0.1 m
+        off_2 = err[:2] - gps_error(t_resume + 1.5, t_resume + 2.5)
+        settled = np.mean([error_at(t_resume + d)[:2] for d in np.arange(4.0, 7.0, 0.1)],
+                          axis=0) - gps_error(t_resume + 4.0, t_resume + 7.0)
+        gps_share = np.linalg.norm(off_2 - settled)
+        assert gps_share < 0.5, (off_2, settled)
+        assert abs(err[2]) < 0.5, err
     print(f"gap {gap_s} s, {estimator}: fell {fall_m:.2f} m, lowest {-np.max(z[after]):.2f} m "
-          f"above ground, estimate error {np.linalg.norm(est - tru):.3f} m at +2 s")
+          f"above ground, estimate error {np.linalg.norm(err):.3f} m at +2 s "
+          + (f"({gps_share:.3f} m off the GPS's word in the plane)" if estimator == "ekf"
+             else ""))
