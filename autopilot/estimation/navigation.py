@@ -340,14 +340,17 @@ class NavFilter:
         self.n_zero_vel += 1
 
     def _tilt_accel_q(self) -> float:
-        """Velocity noise density (m²/s³) from an attitude filter less sure of its tilt than
-        converged (after a gap): the tilt error ε puts g·ε into a_rot on N and E until the
-        GPS tilt window sees it, about ``gps_tilt_window_s`` later, so its excess variance
-        over ``converged_tilt_sigma_rad`` counts as white acceleration noise of density
-        g²·(σ² − σ_conv²)·T_window.  Zero for a converged filter (its tilt noise is in
-        ``nav_accel_noise_m_s2_rthz``).  Without it the GPS velocity is gated out while a
-        tilt error drives the velocity off; putting it into b instead left b wrong once the
-        tilt was corrected (2.7 m/s velocity error, 3.5 s of rejections, measured)."""
+        """Velocity noise density (m²/s³) from the tilt uncertainty a gap left, until the GPS
+        tilt window has re-observed the tilt (``AttitudeFilter.gap_end_s`` set): the tilt
+        error ε puts g·ε into a_rot on N and E until that window sees it, about
+        ``gps_tilt_window_s`` later, so its variance over ``converged_tilt_sigma_rad``
+        counts as white acceleration noise of density g²·(σ² − σ_conv²)·T_window.  Zero
+        otherwise (a converged filter's tilt noise is in ``nav_accel_noise_m_s2_rthz``).
+        Without it the GPS velocity was gated out for 2.6 s while a 12.5° tilt error drove
+        the velocity off; putting it into b instead left b wrong once the tilt was
+        corrected (2.7 m/s velocity error, 3.5 s of rejections; both measured)."""
+        if self._att.gap_end_s is None:
+            return 0.0
         p = self._prm
         Pa = self._att.P
         excess = 0.5 * (Pa[0][0] + Pa[1][1]) - p.converged_tilt_sigma_rad ** 2
