@@ -360,7 +360,8 @@ class NavFilter:
 
     def _propagate_cov(self, dt: float, qv_h_extra: float = 0.0) -> None:
         """P ← Φ P Φᵀ + Q for [p, v, b] (and o, g on D) with p' = v, v' = a − b, o' = w_o,
-        g' = −g/τ + w_g (the exponential to first order: dt/τ ≤ 1e-4).
+        g' = −g/τ + w_g (the exponential to first order: dt/τ ≤ 1e-4 a frame; across a
+        sensor gap dt/τ is up to 0.05 a 3 s gap, small beside the gap's own inflation).
 
         Written out per entry (P symmetric): with c = −dt²/2, Φ = [[1, dt, c], [0, 1, −dt],
         [0, 0, 1]] on [p, v, b], identity on o and φ = 1 − dt/τ on g.  The stationary
