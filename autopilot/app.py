@@ -14,8 +14,9 @@ same answer again), so the plant never stalls.
 
 Sensor gaps: a frame whose ``time_usec`` is more than :data:`GAP_FRAMES`
 frame periods after the previous one ends a gap (frames lost, or not sent).
-The estimator is told (it must not extrapolate a stale state: the EKF
-re-initialises position and velocity from the next GPS fix), the control step
+The estimator is told (it must not extrapolate a stale state: the EKF grows its
+covariances by what the gap allows and re-initialises from the next baro sample,
+GPS fixes and GPS tilt window; autopilot/estimator.py, "Sensor gaps"), the control step
 runs with one nominal frame period (its integrators never see the gap), and the
 commander announces it and holds, or descends without position feedback when
 the estimate is not good (:meth:`autopilot.commander.Commander.sensor_gap`).
@@ -237,6 +238,17 @@ class Autopilot:
             on_hil(msgs)
 
     def handle(self, msgs, addr) -> None:
+        # A resent lockstep frame (the plant got no answer): the same bytes again, recognised
+        # by the HIL_SENSOR that closes it. Only the answer is sent again; its RAW_RPM,
+        # HIL_GPS, ... were used the first time and must not reach the rotor filter or the
+        # EKF twice (a second GPS fix fused, a second rotor correction: a run with a resend
+        # would differ from one without).
+        for m in reversed(msgs):          # the HIL_SENSOR is the last message of a frame
+            if m.get_type() == "HIL_SENSOR":
+                if m.time_usec <= self.last_frame_us:
+                    self.on_frame(m)
+                    return
+                break
         for m in msgs:
             kind = m.get_type()
             if kind == "RAW_RPM":
@@ -331,10 +343,12 @@ class Autopilot:
             self.rotor_filter.predict(np.minimum(u, self.v_bus), dt)
         if self._gap_pending:
             self._gap_pending = False
-            # a good estimate after a gap: the attitude (kept across it) and, for the EKF,
-            # a 3D fix to re-initialise position and velocity from (GPS is always stale
-            # at this frame, so the EKF's own position check cannot pass yet)
-            good = self.source.attitude_ok() and (
+            # a good estimate after a gap: a good attitude going into it and, for the EKF,
+            # a 3D fix to re-initialise position and velocity from. The EKF's own checks
+            # cannot pass at this frame: its covariances have just grown by what the gap
+            # allows, and the GPS is stale; the measurements bring them back within a
+            # second (autopilot/estimator.py, "Sensor gaps").
+            good = self._attitude_ok_before_gap and (
                 self.use_truth or (self.gps_fix_type or 0) >= 3)
             self.commander.sensor_gap(self.gap_s, good)
         self.commander.update()
@@ -365,6 +379,7 @@ class Autopilot:
         self.gap_s = (step_us - self.frame_period_us) * 1e-6
         self.gap_end_s = t_us * 1e-6
         log.warning("t=%.3f s: no sensor frames for %.3f s", t_us * 1e-6, self.gap_s)
+        self._attitude_ok_before_gap = self.source.attitude_ok()
         self.source.after_gap(self.gap_s)
         if not self.use_truth:
             self.truth.after_gap(self.gap_s)
@@ -487,3 +502,4 @@ class Autopilot:
     _spin_until = 0.0
     _rpm_fresh = False
     _gap_pending = False
+    _attitude_ok_before_gap = False
