@@ -117,7 +117,8 @@ def _subcommand_modules():
     """The ground-tool modules registering the other subcommands (up, plot, ...), in the
     order of ``quadsitl --help``."""
     from . import fly, joystick, launcher, mission, monitor, params, plots, scenarios
-    return [launcher, plots, mission, fly, monitor, joystick, params, scenarios]
+    from . import campaign
+    return [launcher, plots, mission, fly, monitor, joystick, params, scenarios, campaign]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -48,6 +48,18 @@ GCS_ALLOWED = {
         "autopilot.gcs": "its ground-station face on the memory wire",
         "autopilot.schedule": "the gain schedule, as quadsitl autopilot designs it",
     },
+    "gcs_tools.campaign.flight": {
+        # a campaign's run flies on gcs_tools.inprocess; these are its inputs, read as the
+        # processes read them
+        "sitl.initial_state": "the base flight's initial state, parsed as quadsitl plant "
+                              "--initial-state parses it",
+        "sitl.model": "the vehicle file's default path, the base of a dispersed copy",
+        "autopilot.schedule": "the design vehicle's gain schedule, designed (or loaded from "
+                              "the cache) once per worker process, not once per run",
+    },
+    "gcs_tools.campaign.spec": {
+        "sitl.model": "the default vehicle file, whose numbers a dispersion may name",
+    },
     "gcs_tools.scenarios.report": {
         "sitl.model": "the model's frames (E123 angles) for the scenario figures",
     },

@@ -1,0 +1,76 @@
+"""Runs per minute of a campaign on a local Dask cluster, with 1 and with 2 worker processes.
+
+The campaign is the issue's: the 20-s gust-hover flight (the gust from 2 s, 5 s
+rise, held), truth estimator, the paper's design, with dispersed gust direction
+(uniform 0–360°), amplitude (uniform 2–6 m/s) and mass (relative N(0, 0.05²)).
+Each worker count runs the same ``--runs`` runs into a fresh directory through
+:func:`gcs_tools.campaign.runner.run_campaign` (cluster start included, as a
+user sees it; the cluster start alone is printed too).  The load average is
+printed before and after each: on a machine shared with other work the figures
+fall with it, and the speed-up of 2 workers over 1 needs both cores free.
+
+    python benchmarks/campaign.py [--runs 40] [--workers 1 2]
+
+The issue's goal: 1000 such runs in ≤ 10 minutes on a 2-core machine (100 runs/min),
+and 2 workers ≥ 1.8× faster than 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from gcs_tools.campaign.runner import local_cluster, run_campaign
+from gcs_tools.campaign.spec import spec_from_mapping
+
+
+def spec(runs: int) -> dict:
+    return {
+        "campaign": {"name": "benchmark", "seed": 1, "runs": runs},
+        "flight": {"base": "gust-hover", "estimator": "truth", "duration_s": 20.0,
+                   "gust_start_s": 2.0, "gust_rise_s": 5.0, "position_integral": False},
+        "dispersions": {"gust_toward_deg": {"uniform": [0.0, 360.0]},
+                        "gust_speed_m_s": {"uniform": [2.0, 6.0]},
+                        "vehicle.body.mass_kg": {"normal": [0.0, 0.05], "relative": True}},
+    }
+
+
+def load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=40)
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    args = ap.parse_args()
+    print(f"{os.cpu_count()} cores; {args.runs} runs of the 20-s gust hover per worker count")
+    rates = {}
+    for n in args.workers:
+        t0 = time.perf_counter()
+        local_cluster(n).close()
+        start_s = time.perf_counter() - t0
+        with tempfile.TemporaryDirectory() as tmp:
+            print(f"workers {n}: load average before {load()}")
+            t0 = time.perf_counter()
+            counts = run_campaign(spec_from_mapping(spec(args.runs)), Path(tmp) / "c",
+                                  workers=n, stream=io.StringIO())
+            wall = time.perf_counter() - t0
+        rates[n] = args.runs / wall * 60.0
+        print(f"workers {n}: {rates[n]:.1f} runs/min ({wall:.1f} s for {args.runs} runs, "
+              f"{counts['failed']} failed; cluster start alone {start_s:.1f} s); "
+              f"load average after {load()}")
+    if 1 in rates:
+        for n, r in rates.items():
+            if n != 1:
+                print(f"speed-up of {n} workers over 1: {r / rates[1]:.2f}x")
+    best = max(rates.values())
+    print(f"1000 runs at the best rate: {1000 / best:.1f} min (goal ≤ 10 min)")
+
+
+if __name__ == "__main__":
+    main()

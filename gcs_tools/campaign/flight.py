@@ -1,0 +1,208 @@
+"""One run of a campaign: its seed and draws, the flight in process, its metrics and row.
+
+The base flight ``gust-hover`` is the paper's §4.5 experiment
+(:func:`gcs_tools.scenarios.paper.gust_hover`) on the in-process loop
+(:class:`gcs_tools.inprocess.InProcessLoop`) instead of two processes: the
+vehicle starts hovering at 10 m, heading north (``HOVER_10M``, hold heading 0);
+before the first frame a ground script on the loop's in-memory ground link sets
+the plant's ``SIM_GUST_*`` parameters over MAVLink (routed by the autopilot to
+the plant's component, as the scenario does over UDP) so that a 1−cos gust
+starts at ``gust_start_s`` and is held; the run ends at ``duration_s``.  The
+autopilot's ``QS_POS_INT`` is set before the first frame, as the scenario's
+start-up parameter file sets it.
+
+:func:`run_one` is the unit of work handed to Dask: a pure function of the
+spec and the run's index.  It never raises for a flight that fails: the row
+says ``status: failed`` with the error and the seed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import os
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pymavlink.dialects.v20 import all as mavlink
+
+from .spec import CampaignSpec, spec_from_mapping
+
+log = logging.getLogger(__name__)
+
+PLANT_COMPONENT = 25
+HOVER_10M = {"position_ned_m": [0.0, 0.0, -10.0], "airborne": True}
+SPOT_NED_M = np.array([0.0, 0.0, -10.0])
+_SCHEDULES: dict = {}               # design vehicle -> gain schedule, once per worker process
+
+
+def run_seed(campaign_seed: int, index: int) -> int:
+    """The run's seed: a 32-bit word of numpy's SeedSequence on (campaign seed, index),
+    so runs are independent streams and any one can be drawn again on its own."""
+    return int(np.random.SeedSequence(campaign_seed, spawn_key=(index,)).generate_state(1)[0])
+
+
+def draws(spec: CampaignSpec, seed: int) -> dict:
+    """The dispersed values of the run with this seed, in the spec's (sorted) order."""
+    from .spec import vehicle_numbers
+    rng = np.random.default_rng(seed)
+    nominal_vehicle = None
+    out = {}
+    for d in spec.dispersions:
+        if d.name.startswith("vehicle."):
+            if nominal_vehicle is None:
+                nominal_vehicle = vehicle_numbers(spec.flight["vehicle"])
+            nominal = nominal_vehicle[d.name]
+        else:
+            nominal = float(spec.flight[d.name])
+        out[d.name] = d.draw(rng, nominal)
+    return out
+
+
+def _schedule(design_vehicle):
+    from autopilot.schedule import design_schedule
+    key = str(design_vehicle)
+    if key not in _SCHEDULES:
+        _SCHEDULES[key] = design_schedule(design_vehicle)
+    return _SCHEDULES[key]
+
+
+def _vehicle_file(spec: CampaignSpec, values: dict, run_dir: Path):
+    """The plant's vehicle file: the base one, or a copy with the dispersed numbers."""
+    from sitl.model import DEFAULT_VEHICLE
+    changes = {k: v for k, v in values.items() if k.startswith("vehicle.")}
+    base = spec.flight["vehicle"]
+    if not changes:
+        return base
+    data = yaml.safe_load(Path(base or DEFAULT_VEHICLE).read_text())
+    for name, value in changes.items():
+        node = data
+        *path, last = name.split(".")[1:]
+        for k in path:
+            node = node[k]
+        node[last] = value
+    out = run_dir / "vehicle.yaml"
+    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    return out
+
+
+def _gust_params(flight: dict) -> dict:
+    """SIM_GUST_* for a gust blowing toward ``gust_toward_deg`` (the plant takes where it
+    comes from), held to the end (as the paper's scenario sets it)."""
+    return {"SIM_GUST_SPD": flight["gust_speed_m_s"],
+            "SIM_GUST_DIR": (flight["gust_toward_deg"] + 180.0) % 360.0,
+            "SIM_GUST_RISE": flight["gust_rise_s"], "SIM_GUST_HOLD": 1e4, "SIM_GUST_REL": 0.0,
+            "SIM_GUST_START": flight["gust_start_s"]}
+
+
+def _set_param(link, system: int, name: str, value: float, component: int) -> float:
+    """PARAM_SET and its echo on the ground link (the face's clock, the simulation held)."""
+    msg = link.mav.param_set_encode(system, component, name.encode(), float(value),
+                                    mavlink.MAV_PARAM_TYPE_REAL32)
+    for _ in range(5):
+        link.send(msg)
+        deadline = link.clock() + 1.0
+        while link.clock() < deadline:
+            for m in link.recv(0.1):
+                if (m.get_type() == "PARAM_VALUE" and m.get_srcComponent() == component
+                        and m.param_id.rstrip("\x00") == name):
+                    return m.param_value
+    raise RuntimeError(f"no PARAM_VALUE echo for {name}")
+
+
+def fly(spec: CampaignSpec, values: dict, seed: int, run_dir: Path) -> np.ndarray:
+    """Fly the base flight with the dispersed ``values``; the truth log (run_dir/truth.npy)."""
+    from sitl.initial_state import load_initial_state
+    from ..inprocess import InProcessLoop
+    flight = dict(spec.flight)
+    flight.update({k: v for k, v in values.items() if not k.startswith("vehicle.")})
+    vehicle = _vehicle_file(spec, values, run_dir)
+    design = spec.flight["vehicle"] if flight["design"] == "nominal" else vehicle
+    plant_seed = seed if flight["sensor_seed"] == "per_run" else int(flight["sensor_seed"])
+    state_file = run_dir / "initial_state.yaml"          # as the scenario passes it
+    state_file.write_text(yaml.safe_dump(HOVER_10M))
+    initial = load_initial_state(state_file)
+    loop = InProcessLoop.build(seed=plant_seed, estimator=flight["estimator"], vehicle=vehicle,
+                               initial_state=initial, hold_heading_deg=0.0, run_dir=run_dir,
+                               duration_s=flight["duration_s"], schedule=_schedule(design))
+    with loop:
+        ok, why = loop.face.params.set("QS_POS_INT", int(flight["position_integral"]))
+        if not ok:
+            raise RuntimeError(f"QS_POS_INT refused: {why}")
+        link = loop.ground()
+        hb = link.wait_vehicle(1, 30.0)
+        if hb is None:
+            raise RuntimeError("no heartbeat from the autopilot on the ground link")
+        for name, value in _gust_params(flight).items():
+            got = _set_param(link, hb.get_srcSystem(), name, value, PLANT_COMPONENT)
+            if not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-6):
+                raise RuntimeError(f"{name} = {value} refused (kept {got})")
+        end = loop.run()
+        if end != "duration reached":
+            raise RuntimeError(f"the flight stopped early: {end}")
+    return np.load(run_dir / "truth.npy")
+
+
+def metrics(log_: np.ndarray) -> dict:
+    """The run's metrics from its truth log (names and meanings: spec.METRICS)."""
+    p = np.stack([log_["p_n_m"], log_["p_e_m"], log_["p_d_m"]], axis=1)
+    err = p - SPOT_NED_M
+    horiz = np.hypot(err[:, 0], err[:, 1])
+    dz = np.abs(err[:, 2])
+    f_ground = np.sqrt(log_["f_ground_n_N"] ** 2 + log_["f_ground_e_N"] ** 2
+                       + log_["f_ground_d_N"] ** 2)
+    contact = np.flatnonzero(f_ground > 0.0)
+    finite = bool(np.all(np.isfinite(p)))
+    t = log_["t_s"]
+    energy = float(np.sum(0.5 * (log_["p_bat_W"][1:] + log_["p_bat_W"][:-1]) * np.diff(t)))
+    return {
+        "max_position_error_m": float(np.max(np.linalg.norm(err, axis=1))),
+        "max_horizontal_m": float(np.max(horiz)), "max_abs_dz_m": float(np.max(dz)),
+        "final_horizontal_m": float(horiz[-1]), "final_abs_dz_m": float(dz[-1]),
+        "energy_J": energy,
+        "gust_peak_m_s": float(np.max(np.hypot(log_["wind_n_m_s"], log_["wind_e_m_s"]))),
+        "crashed": bool(len(contact) > 0 or not finite),
+        "touchdown_n_m": float(p[contact[0], 0]) if len(contact) else math.nan,
+        "touchdown_e_m": float(p[contact[0], 1]) if len(contact) else math.nan,
+    }
+
+
+def run_one(raw_spec: dict, index: int, keep_dir: str | None = None) -> dict:
+    """Run ``index`` of the campaign: its row (never raises for a failed flight).
+
+    ``keep_dir``: keep the run's logs there (``campaign rerun``); otherwise they go in a
+    temporary directory, deleted once the metrics are taken."""
+    spec = spec_from_mapping(raw_spec, "<campaign spec>")
+    seed = run_seed(spec.seed, index)
+    row = {"run_id": index, "seed": seed, "status": "ok", "error": "", "passed": False,
+           "truth_sha256": "", "wall_s": math.nan}
+    values = {}
+    t0 = time.perf_counter()
+    try:
+        values = draws(spec, seed)
+        if keep_dir is not None:
+            run_dir = Path(keep_dir)
+            run_dir.mkdir(parents=True, exist_ok=True)
+            truth = fly(spec, values, seed, run_dir)
+        else:
+            with tempfile.TemporaryDirectory(prefix="quadsitl-run-") as tmp:
+                truth = fly(spec, values, seed, Path(tmp))
+        row["truth_sha256"] = hashlib.sha256(truth.tobytes()).hexdigest()
+        m = metrics(truth)
+        row.update(m)
+        row["passed"] = spec.passed(m)
+    except Exception as exc:                   # noqa: BLE001 - a failed run is a row, not a stop
+        row["status"] = "failed"
+        row["error"] = f"{type(exc).__name__}: {exc}"
+        row["traceback"] = traceback.format_exc(limit=8)
+        log.warning("run %d (seed %d) failed: %s", index, seed, row["error"])
+    row["wall_s"] = time.perf_counter() - t0
+    row["worker_pid"] = os.getpid()
+    for name, value in values.items():
+        row[f"d.{name}"] = value
+    return row

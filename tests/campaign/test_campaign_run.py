@@ -1,0 +1,132 @@
+"""Campaigns flown: rows, continuation after Ctrl-C, a failed run, the report, a rerun.
+
+Tiny campaigns of short flights (3 s, the gust from 0.5 s over 1 s) so the file
+stays fast; the flights are the in-process gust-hover of a real campaign.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from gcs_tools import cli
+from gcs_tools.campaign.flight import run_one, run_seed
+from gcs_tools.campaign.runner import run_campaign
+from gcs_tools.campaign.spec import spec_from_mapping
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def tiny(runs: int, seed: int = 7, **dispersions) -> dict:
+    return {
+        "campaign": {"name": "tiny", "seed": seed, "runs": runs},
+        "flight": {"base": "gust-hover", "estimator": "truth", "duration_s": 3.0,
+                   "gust_start_s": 0.5, "gust_rise_s": 1.0},
+        "dispersions": dispersions or {"gust_toward_deg": {"uniform": [0.0, 360.0]},
+                                       "gust_speed_m_s": {"uniform": [2.0, 6.0]},
+                                       "vehicle.body.mass_kg": {"normal": [0.0, 0.05],
+                                                                "relative": True}},
+        "metrics": ["max_horizontal_m", "final_horizontal_m", "energy_J", "crashed"],
+        "pass": {"max_horizontal_m": {"max": 0.5}, "crashed": False},
+    }
+
+
+def test_a_run_is_a_pure_function_of_the_spec_and_its_index():
+    raw = tiny(2)
+    a, b, c = run_one(raw, 1), run_one(raw, 1), run_one(raw, 0)
+    assert a["status"] == "ok", a.get("traceback")
+    assert a["seed"] == run_seed(7, 1)
+    assert a["truth_sha256"] == b["truth_sha256"] and a["d.gust_speed_m_s"] == b["d.gust_speed_m_s"]
+    assert c["truth_sha256"] != a["truth_sha256"]          # other draws, another flight
+    # the gust blew (≥ 2 m/s drawn, risen within the 3 s) and the vehicle held near its spot
+    assert a["gust_peak_m_s"] > 0.9 * a["d.gust_speed_m_s"]
+    assert 0.0 < a["max_horizontal_m"] < 2.0 and not a["crashed"]
+    assert a["energy_J"] > 0.0
+
+
+def test_a_run_that_raises_is_a_failed_row_with_its_error_and_seed():
+    # a negative mass: the plant refuses the vehicle file, the run does not fly
+    raw = tiny(1, **{"vehicle.body.mass_kg": {"uniform": [-1.0, -0.5]}})
+    row = run_one(raw, 0)
+    assert row["status"] == "failed" and not row["passed"]
+    assert row["seed"] == run_seed(7, 0)
+    assert "mass_kg" in row["error"], row["error"]
+
+
+def test_a_local_campaign_its_report_and_a_rerun(tmp_path):
+    raw = tiny(4)
+    spec_file = tmp_path / "tiny.yaml"
+    spec_file.write_text(yaml.safe_dump(raw))
+    out = tmp_path / "c"
+    assert cli.main(["campaign", "run", str(spec_file), "-o", str(out), "--workers", "1"]) == 0
+    df = pd.read_parquet(out / "results.parquet")
+    assert list(df["run_id"]) == [0, 1, 2, 3]
+    assert list(df["seed"]) == [run_seed(7, i) for i in range(4)]
+    assert (df["status"] == "ok").all(), df["error"].tolist()
+    assert ((df["d.gust_speed_m_s"] >= 2.0) & (df["d.gust_speed_m_s"] <= 6.0)).all()
+    # the same command again: nothing to do, no row touched
+    before = {p.name: p.read_bytes() for p in (out / "rows").iterdir()}
+    assert run_campaign(spec_from_mapping(raw), out, workers=1)["ran"] == 0
+    assert {p.name: p.read_bytes() for p in (out / "rows").iterdir()} == before
+    # the report
+    assert cli.main(["campaign", "report", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs_recorded"] == 4 and summary["passed"] == int(df["passed"].sum())
+    lo, hi = summary["pass_rate_ci95"]
+    assert lo <= summary["pass_rate"] <= hi
+    assert set(summary["metrics"]["max_horizontal_m"]) >= {"p5", "p50", "p95"}
+    assert (out / "histograms.png").stat().st_size > 1000
+    assert "Wilson" in (out / "report.md").read_text()
+    # one run again, bit for bit, with its logs and figure
+    assert cli.main(["campaign", "rerun", str(out), "2"]) == 0
+    rerun = out / "rerun" / "run-000002"
+    assert (rerun / "truth.npy").exists() and (rerun / "flight.png").exists()
+    assert json.loads((rerun / "row.json").read_text())["truth_sha256"] == \
+        df.loc[2, "truth_sha256"]
+
+
+def test_ctrl_c_loses_no_finished_row_and_the_same_command_continues(tmp_path):
+    raw = tiny(6, seed=11)
+    spec_file = tmp_path / "tiny.yaml"
+    spec_file.write_text(yaml.safe_dump(raw))
+    out = tmp_path / "c"
+    argv = [sys.executable, "-m", "gcs_tools.cli", "campaign", "run", str(spec_file), "-o",
+            str(out), "--workers", "1"]
+    env = dict(os.environ, PYTHONPATH=str(REPO), OPENBLAS_NUM_THREADS="1")
+    proc = subprocess.Popen(argv, env=env, cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        # wall-clock bound on a shared, busy machine: a cluster start and two 3-s flights
+        # take seconds; 120 s only says "hung"
+        deadline = time.monotonic() + 120.0
+        while len(list((out / "rows").glob("run-*.json"))) < 2:
+            assert proc.poll() is None, proc.stdout.read()
+            assert time.monotonic() < deadline, "no rows"
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)             # Ctrl-C
+        text = proc.communicate(timeout=60)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode != 0, text                # interrupted, not finished
+    kept = {p.name: p.read_bytes() for p in (out / "rows").glob("run-*.json")}
+    assert 2 <= len(kept) < 6, text
+    for body in kept.values():
+        assert json.loads(body)["status"] == "ok"    # every row whole
+    # the same command again runs only the runs without a row
+    counts = run_campaign(spec_from_mapping(raw), out, workers=1)
+    assert counts["ran"] == 6 - len(kept)
+    df = pd.read_parquet(out / "results.parquet")
+    assert list(df["run_id"]) == list(range(6))      # each run once
+    for name, body in kept.items():                  # rows from before untouched
+        assert (out / "rows" / name).read_bytes() == body
