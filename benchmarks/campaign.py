@@ -60,9 +60,12 @@ def main() -> None:
             counts = run_campaign(spec_from_mapping(spec(args.runs)), Path(tmp) / "c",
                                   workers=n, stream=io.StringIO())
             wall = time.perf_counter() - t0
+            import pandas as pd
+            per_run = pd.read_parquet(Path(tmp) / "c" / "results.parquet")["wall_s"].mean()
         rates[n] = args.runs / wall * 60.0
         print(f"workers {n}: {rates[n]:.1f} runs/min ({wall:.1f} s for {args.runs} runs, "
-              f"{counts['failed']} failed; cluster start alone {start_s:.1f} s); "
+              f"{counts['failed']} failed; cluster start alone {start_s:.1f} s; a run "
+              f"{per_run:.2f} s in its worker, {20.0 / per_run:.1f}x real time); "
               f"load average after {load()}")
     if 1 in rates:
         for n, r in rates.items():

@@ -130,3 +130,21 @@ def test_ctrl_c_loses_no_finished_row_and_the_same_command_continues(tmp_path):
     assert list(df["run_id"]) == list(range(6))      # each run once
     for name, body in kept.items():                  # rows from before untouched
         assert (out / "rows" / name).read_bytes() == body
+
+
+def test_the_base_flight_is_the_papers_gust_hover():
+    """The undispersed base flight makes the paper scenario's claims (gcs_tools.scenarios.
+    paper.gust_hover, with its thresholds): the gust as applied, a steady offset beyond
+    0.5 m with the paper's design (its strict xfail in tests/scenarios), the spot held
+    within 5 cm 10 s after the gust settled with the position integral."""
+    raw = {"campaign": {"seed": 0, "runs": 1}, "flight": {"base": "gust-hover"}}
+    paper = run_one(raw, 0)
+    raw["flight"]["position_integral"] = True
+    posint = run_one(raw, 0)
+    assert paper["status"] == posint["status"] == "ok"
+    # the held gust's peak: |(3.5, 3.0)| = 4.610 m/s, to the scenario's 0.05 m/s
+    assert abs(paper["gust_peak_m_s"] - 4.6098) < 0.05
+    assert paper["final_horizontal_m"] > 0.5 and paper["max_abs_dz_m"] > 0.005
+    assert posint["final_horizontal_m"] < 0.05 and posint["final_abs_dz_m"] < 0.05
+    assert posint["max_horizontal_m"] < paper["max_horizontal_m"]
+    assert not paper["crashed"] and not posint["crashed"]
