@@ -25,5 +25,7 @@ dispersions:
 metrics: [max_horizontal_m, final_horizontal_m, max_abs_dz_m, max_position_error_m,
           energy_J, crashed]
 pass:
-  max_horizontal_m: {max: 0.5}     # the paper's "spot held" claim, as the scenario checks it
+  # the paper's "spot held", as the scenario checks it; its design has no position
+  # integral, and a held gust leaves a steady offset (about 1 m for the paper's 4.6 m/s)
+  max_horizontal_m: {max: 0.5}
   crashed: false

@@ -40,6 +40,7 @@ as ``vehicle.<section>.<key>``.
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import json
 import math
@@ -206,7 +207,12 @@ def vehicle_numbers(path: str | Path | None) -> dict:
     """The vehicle file's scalar numbers, by ``vehicle.<section>.<key>`` (the dispersible
     names): read as YAML only; the plant checks the dispersed file when it loads it."""
     from sitl.model import DEFAULT_VEHICLE
-    data = yaml.safe_load(Path(path or DEFAULT_VEHICLE).read_text())
+    return dict(_vehicle_numbers(str(path or DEFAULT_VEHICLE)))
+
+
+@functools.lru_cache(maxsize=8)
+def _vehicle_numbers(path: str) -> dict:
+    data = yaml.safe_load(Path(path).read_text())
     out = {}
 
     def walk(prefix, node):

@@ -150,3 +150,12 @@ def test_the_store_keeps_one_row_per_run_and_one_spec(tmp_path):
         Store.create_or_continue(tmp_path / "c", spec_from_mapping(other))
     assert Store.create_or_continue(tmp_path / "c", spec).done() == {3, 5}
     assert json.loads((tmp_path / "c" / "campaign.json").read_text())["runs"] == 200
+
+
+def test_the_position_integral_example_draws_the_same_runs():
+    posint = load_spec(EXAMPLE.with_name("gust_hover_mc_posint.yaml"))
+    paper = load_spec(EXAMPLE)
+    assert posint.flight == dict(paper.flight, position_integral=True)
+    assert paper.flight["position_integral"] is False
+    assert (posint.seed, posint.runs, posint.dispersions) == \
+        (paper.seed, paper.runs, paper.dispersions)
