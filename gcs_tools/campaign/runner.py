@@ -70,6 +70,10 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, *, scheduler: str | None = N
     """Run the campaign's missing runs into ``out_dir``; returns the counts."""
     from dask.distributed import Client, as_completed
     store = Store.create_or_continue(Path(out_dir), spec)
+    if not log.isEnabledFor(logging.DEBUG):
+        # the cluster's INFO lines (every worker's start and stop) would bury the progress
+        # line; `quadsitl -v` keeps them
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     done = store.done()
     todo = [i for i in range(spec.runs) if i not in done]
     progress = Progress(spec.runs, len(done), t0=time.monotonic())
