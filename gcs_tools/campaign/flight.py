@@ -7,7 +7,9 @@ vehicle starts hovering at 10 m, heading north (``HOVER_10M``, hold heading 0);
 before the first frame a ground script on the loop's in-memory ground link sets
 the plant's ``SIM_GUST_*`` parameters over MAVLink (routed by the autopilot to
 the plant's component, as the scenario does over UDP) so that a 1−cos gust
-starts at ``gust_start_s`` and is held; the run ends at ``duration_s``.  The
+starts at ``gust_start_s`` and is held; the run ends at ``duration_s``.  (The
+plant flies what it was sent: each value as MAVLink's float32, as over UDP; the
+row records the draws as drawn.)  The
 autopilot's ``QS_POS_INT`` is set before the first frame, as the scenario's
 start-up parameter file sets it.
 
