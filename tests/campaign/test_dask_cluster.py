@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import pandas as pd
-import pytest
 import yaml
 
 from gcs_tools.campaign.flight import run_seed
@@ -36,10 +35,19 @@ def _spec() -> dict:
     }
 
 
+_LOGS: list = []
+
+
+def _log(path: Path):
+    f = open(path, "w")
+    _LOGS.append(f)
+    return f
+
+
 def _dask(*args, env, log: Path) -> subprocess.Popen:
     # the `dask` command of the interpreter's environment (its scripts directory)
     exe = Path(sys.executable).with_name("dask")
-    return subprocess.Popen([str(exe), *args], env=env, stdout=open(log, "w"),
+    return subprocess.Popen([str(exe), *args], env=env, stdout=_log(log),
                             stderr=subprocess.STDOUT, start_new_session=True)
 
 
@@ -75,7 +83,7 @@ def test_a_killed_worker_loses_and_doubles_no_row(tmp_path):
         out = tmp_path / "c"
         camp = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "campaign", "run",
                                  str(spec_file), "-o", str(out), "--scheduler", address],
-                                env=env, stdout=open(tmp_path / "campaign.log", "w"),
+                                env=env, stdout=_log(tmp_path / "campaign.log"),
                                 stderr=subprocess.STDOUT)
         procs.append(camp)
         deadline = time.monotonic() + CAMPAIGN_TIMEOUT_S
@@ -102,6 +110,8 @@ def test_a_killed_worker_loses_and_doubles_no_row(tmp_path):
                 p.wait(30)
             except subprocess.TimeoutExpired:
                 p.kill()
+        while _LOGS:
+            _LOGS.pop().close()
     assert done_at_kill < RUNS, "the campaign ended before the kill: nothing tested"
     assert in_hand, "w0 held no task when killed"
     df = pd.read_parquet(out / "results.parquet")
