@@ -8,7 +8,9 @@ A spec is a YAML file (``examples/campaigns/gust_hover_mc.yaml``)::
       runs: 200
     flight:
       base: gust-hover            # the paper's §4.5 hover in a held gust, in process
-      estimator: truth            # truth | ekf
+      estimator: truth            # truth | ekf (ekf: the airborne start is not flyable
+                                  # yet: the EKF resets its position at start and the
+                                  # vehicle falls, which the row says: crashed)
       duration_s: 17.0            # the gust starts at gust_start_s, 15 s before the end
       gust_start_s: 2.0
       gust_speed_m_s: 4.61        # the paper's 3.5 m/s north and 3 m/s east ...
