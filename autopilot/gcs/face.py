@@ -264,6 +264,14 @@ class GcsFace:
         if cm.landed_state != self._landed_sent:
             self._landed_sent = cm.landed_state
             self.broadcast(self.view.extended_sys_state())
+        # HOME_POSITION at once when home moves (arming, DO_SET_HOME), as PX4 does: before
+        # any GLOBAL_POSITION_INT whose relative_alt already counts from the new home
+        home = cm.home
+        if home != self._home_sent:
+            self._home_sent = home
+            msg = self.view.home_position()
+            if msg is not None:
+                self.broadcast(msg)
         now = self.clock()
         if now >= self._next_slow:
             self._next_slow = now + SLOW_PERIOD_S
@@ -279,20 +287,17 @@ class GcsFace:
         self.telemetry.tick()
 
     _readiness_sent = None
+    _home_sent = None
 
     def _send_readiness_change(self) -> None:
         """SYS_STATUS and HOME_POSITION at once when the readiness changes (estimate
-        usable, arming would pass: see VehicleView.readiness), and HOME_POSITION at once
-        when home moves (arming, DO_SET_HOME), as PX4 does.  The heartbeat keeps its 1 Hz
-        (its system_status follows within a period)."""
-        now = (self.view.readiness(), self.commander.home)
+        usable, arming would pass): see VehicleView.readiness.  The heartbeat keeps its
+        1 Hz (its system_status follows within a period)."""
+        now = self.view.readiness()
         if now == self._readiness_sent:
             return
-        status_changed = self._readiness_sent is None or now[0] != self._readiness_sent[0]
         self._readiness_sent = now
-        msgs = (self.view.sys_status(), self.view.home_position()) if status_changed \
-            else (self.view.home_position(),)
-        for msg in msgs:
+        for msg in (self.view.sys_status(), self.view.home_position()):
             if msg is not None:
                 self.broadcast(msg)
 
