@@ -119,6 +119,7 @@ class Link:
         self._heartbeat_at = -1e9
         self._tlog = open(tlog, "wb") if tlog else None
         self._other = None
+        self._listeners: list = []
         self.sock = None
         kind, host, port = parse_connect(url)
         self.kind = kind
@@ -150,6 +151,11 @@ class Link:
                                                      source_component=component_id)
         except Exception as exc:                     # pymavlink raises many kinds
             raise LinkError(f"cannot open {url}: {exc}") from None
+
+    def add_listener(self, listener) -> None:
+        """``listener(msg)`` is called with every message this link receives, whoever
+        reads it: a recorder sees the messages a command's wait for its ACK consumed."""
+        self._listeners.append(listener)
 
     # --- lifetime -------------------------------------------------------------------------
     def close(self) -> None:
@@ -267,6 +273,8 @@ class Link:
         if st is None:
             st = self.stats[key] = SourceStats()
         st.on_message(m.get_seq(), now)
+        for listener in self._listeners:
+            listener(m)
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(m.get_msgbuf()))
 

@@ -111,11 +111,19 @@ HEIGHT_MSGS = ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ALTITUDE", "VFR_HUD
                "HOME_POSITION")
 
 
-def _record(s: Session, until_s: float, out: list, done=None) -> None:
+def _recorder(s: Session, out: list):
+    """Every height message the link receives, with the vehicle time it arrived at: also
+    those a command's wait for its ACK reads (HOME_POSITION goes out in the turn that
+    arms, right beside the ACK)."""
+    def listen(m):
+        if m.get_type() in HEIGHT_MSGS and m.get_srcSystem() == s.target.system:
+            out.append((s.t_s, m))
+    s.link.add_listener(listen)
+
+
+def _fly_until(s: Session, until_s: float, done=None) -> None:
     while s.t_s < until_s:
         for m in s.pump(0.05):
-            if m.get_type() in HEIGHT_MSGS and m.get_srcSystem() == s.target.system:
-                out.append((s.t_s, m))
             if done is not None and done(m):
                 return
 
@@ -125,7 +133,8 @@ def ekf_climbs(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("ekf_climbs")
     msgs: list = []
     with Session(run_dir, estimator="ekf", seed=1) as s:
-        _record(s, GROUND_S, msgs)
+        _recorder(s, msgs)
+        _fly_until(s, GROUND_S)
         home = _home(s)
         wp = lambda n, e, up, hold: _ned_to_item(home, n, e, up, p1=hold, p2=0.5)  # noqa: E731
         items = [_ned_to_item(home, 0.0, 0.0, 5.0, command=mavlink.MAV_CMD_NAV_TAKEOFF),
@@ -135,12 +144,12 @@ def ekf_climbs(tmp_path_factory):
         s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         s.set_mode("mission")
         t_start = s.t_s
-        _record(s, t_start + 200.0, msgs, done=lambda m: m.get_type() == "MISSION_ITEM_REACHED"
+        _fly_until(s, t_start + 200.0, done=lambda m: m.get_type() == "MISSION_ITEM_REACHED"
                 and m.seq == len(items) - 1)
         assert s.t_s < t_start + 200.0, "mission did not finish"
         t_land = s.t_s
         s.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
-        _record(s, t_land + 30.0, msgs)
+        _fly_until(s, t_land + 30.0)
     return dict(truth=s.truth(), ctl=s.control(), msgs=msgs, t_start=t_start, t_land=t_land)
 
 
