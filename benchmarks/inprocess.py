@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import math
 import os
 import pstats
 import time
@@ -37,15 +36,10 @@ from gcs_tools.inprocess import InProcessLoop
 from gcs_tools.mission_transfer import Status, Upload, WireItem, run_transfer
 from gcs_tools.vehicle import Target, run_command, set_mode_command
 from sitl.plant import DEFAULT_HOME, InitialState
-from sitl.sensors import EARTH_RADIUS_M
 
 
 def _item(n_m: float, e_m: float, up_m: float) -> WireItem:
-    lat0, lon0, _ = DEFAULT_HOME
-    lat = lat0 + math.degrees(n_m / EARTH_RADIUS_M)
-    lon = lon0 + math.degrees(e_m / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
-    return WireItem(mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT,
-                    0.0, 0.0, 0.0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)), up_m)
+    return WireItem.at_offset(DEFAULT_HOME, n_m, e_m, up_m)
 
 
 SQUARE = [_item(10, 0, 5), _item(10, 10, 5), _item(0, 10, 5), _item(0, 0, 5)]

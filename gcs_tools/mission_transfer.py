@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import enum
 import logging
+import math
 from dataclasses import dataclass
 
 from .link import mavlink
+from .telemetry import EARTH_RADIUS_M
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +78,19 @@ class WireItem:
     y: int = 0
     z: float = 0.0
     autocontinue: int = 1
+
+    @classmethod
+    def at_offset(cls, home, n_m: float, e_m: float, up_m: float,
+                  command: int = mavlink.MAV_CMD_NAV_WAYPOINT, param1: float = 0.0,
+                  param2: float = 0.0, param3: float = 0.0,
+                  param4: float = math.nan) -> "WireItem":
+        """An item ``n_m`` north and ``e_m`` east of ``home`` (lat, lon, alt), ``up_m``
+        above it (GLOBAL_RELATIVE_ALT_INT; the ground tools' sphere); yaw unset."""
+        lat0, lon0 = home[0], home[1]
+        lat = lat0 + math.degrees(n_m / EARTH_RADIUS_M)
+        lon = lon0 + math.degrees(e_m / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+        return cls(mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, param1, param2, param3,
+                   param4, int(round(lat * 1e7)), int(round(lon * 1e7)), float(up_m))
 
     @classmethod
     def from_message(cls, m) -> "WireItem":

@@ -12,8 +12,12 @@ injected clock (wall seconds):
   list is installed with :meth:`MissionStore.replace` only when the last
   item has arrived, so a failed, timed-out or cancelled upload leaves the
   previous list intact.  A request unanswered for :data:`ITEM_TIMEOUT_S` is
-  sent again, at most :data:`RETRIES` times (the spec's 250 ms and 5), then
-  the upload is cancelled.  If our final MISSION_ACK is lost the sender
+  sent again, at most :data:`RETRIES` times, then the upload is cancelled:
+  PX4's rule (a retry every 250 ms, the transfer given up after 5 s without
+  an item).  The spec's 5 retries are the sender's budget; a vehicle that
+  gave up after 1.5 s cancelled uploads a lossy link would have carried (at
+  30 % loss each way a request and its answer fail together about half the
+  time, so 6 in a row in one of 25 items about 1 time in 4).  If our final MISSION_ACK is lost the sender
   repeats its last item; it gets the ACK again.
 - **download** (MISSION_REQUEST_LIST, MISSION_COUNT, then the client
   requests each item; MISSION_REQUEST is answered with MISSION_ITEM_INT as
@@ -45,7 +49,7 @@ log = logging.getLogger(__name__)
 
 M = mavlink
 ITEM_TIMEOUT_S = 0.25
-RETRIES = 5
+RETRIES = 20                    # 5 s of silence (PX4: protocol timeout 5 s)
 DOWNLOAD_IDLE_S = 5.0
 REACK_WINDOW_S = 5.0
 MAX_ITEMS = {MissionType.MISSION: 1000, MissionType.FENCE: 256, MissionType.RALLY: 64}

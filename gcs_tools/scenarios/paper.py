@@ -18,7 +18,6 @@ import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
 from ..mission_transfer import WireItem
-from ..telemetry import EARTH_RADIUS_M
 from .report import Result, e123_relative, panels, path3d
 from .session import ScenarioError, Session
 
@@ -69,11 +68,7 @@ def _home(s: Session) -> tuple[float, float, float]:
 
 def _ned_to_item(home, n: float, e: float, up: float, command=mavlink.MAV_CMD_NAV_WAYPOINT,
                  p1=0.0, p2=0.0, p3=0.0, p4=math.nan) -> WireItem:
-    lat0, lon0, _ = home
-    lat = lat0 + math.degrees(n / EARTH_RADIUS_M)
-    lon = lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
-    return WireItem(mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, p1, p2, p3, p4,
-                    int(round(lat * 1e7)), int(round(lon * 1e7)), float(up))
+    return WireItem.at_offset(home, n, e, up, command, p1, p2, p3, p4)
 
 
 def _speed_item(speed_m_s: float) -> WireItem:

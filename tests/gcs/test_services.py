@@ -294,7 +294,13 @@ class TestMissions:
         self.svc.handle(wire(ENC.mission_count_encode(1, 1, 5, 0)), GCS)
         self.svc.handle(item(0), GCS)
         self.out.clear()
-        for _ in range(40):
+        # PX4's rule: a retry every 250 ms, cancelled after 5 s without an item
+        assert RETRIES * ITEM_TIMEOUT_S == pytest.approx(5.0)
+        for _ in range(2 * RETRIES + 1):              # just short of the give-up
+            self.clock.advance(ITEM_TIMEOUT_S / 2)
+            self.svc.tick()
+        assert self.requests() == [1] * RETRIES and not self.results()
+        for _ in range(4):
             self.clock.advance(ITEM_TIMEOUT_S / 2)
             self.svc.tick()
         assert self.requests() == [1] * RETRIES

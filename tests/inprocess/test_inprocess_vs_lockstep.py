@@ -30,7 +30,6 @@ two-process run without resends; with any, it is skipped and says so.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import signal
@@ -49,7 +48,6 @@ from gcs_tools.mission_transfer import Status, Upload, WireItem, run_transfer
 from gcs_tools.testing import InstanceLease
 from gcs_tools.vehicle import Target, run_command, set_mode_command
 from sitl.plant import DEFAULT_HOME
-from sitl.sensors import EARTH_RADIUS_M
 
 REPO = Path(__file__).resolve().parents[2]
 PLANT_COMPONENT = 25
@@ -60,11 +58,7 @@ FLIGHTS = {"truth": (7.0, 16.0), "ekf": (10.0, 22.0)}
 
 
 def _item(n_m: float, e_m: float, up_m: float) -> WireItem:
-    lat0, lon0, _ = DEFAULT_HOME
-    lat = lat0 + math.degrees(n_m / EARTH_RADIUS_M)
-    lon = lon0 + math.degrees(e_m / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
-    return WireItem(mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT,
-                    0.0, 0.0, 0.0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)), up_m)
+    return WireItem.at_offset(DEFAULT_HOME, n_m, e_m, up_m)
 
 
 MISSION = [_item(3.0, 0.0, TAKEOFF_M), _item(3.0, 2.0, 2.5)]
