@@ -294,12 +294,20 @@ class Estimator:
         fused = False
         fn = math.sqrt(f2)
         dev = abs(fn - p.gravity_m_s2)
-        if dev < p.accel_norm_max_error_m_s2 and fn > 0.0 and not (
-                att.gap_end_s is not None and att.gravity_waits(t, nav.gps_vel_recent(t))):
+        # after a sensor gap the tilt waits for the GPS tilt window, and so does the
+        # heading: the magnetic heading is read through the tilt (an error ε of it reads
+        # as about ε·tan(inclination), 2ε at 65°), so fused on the gap's tilt it pulled
+        # the yaw 30° off, which the gate then held against the right heading for 5 s
+        # while the vehicle flew away (measured, 1 s gap in a 10 m hover)
+        tilt_waits = att.gap_end_s is not None and att.gravity_waits(t, nav.gps_vel_recent(t))
+        if dev < p.accel_norm_max_error_m_s2 and fn > 0.0 and not tilt_waits:
             a_man = nav.manoeuvre_accel(R, att.w_b, t)
             fused |= att.fuse_gravity(dxa, R, fx, fy, fz, fn, dev, a_man, t)
         if mag is not None:
-            fused |= att.fuse_mag(dxa, R, mag, t)
+            if tilt_waits:
+                self._mon.gate_count("mag_waits_tilt")
+            else:
+                fused |= att.fuse_mag(dxa, R, mag, t)
         if fused:
             R = att.inject(dxa)
         # at rest: the IMU still on every frame (checked now, used at the horizon)

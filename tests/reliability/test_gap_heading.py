@@ -1,0 +1,75 @@
+"""After a sensor gap the EKF's heading waits for its tilt: no flyaway (issue 18).
+
+Found by a CI-like run of ``test_sensor_gap.py`` (about 1 run in 30 over UDP, where the
+gap's start varies with the wall clock) and pinned here on the in-process loop, which is
+deterministic: a 10 m EKF hover, seed 28, a 1 s ``SIM_DROP_FOR`` from 27.11 s.  In the
+gap the motors hold the last command for 0.5 s and then stop; the vehicle rolled about
+50° and yawed, and the estimate, propagated on the mean of the rates at the gap's ends,
+came out of it 30° off in roll and 20° in yaw.  The magnetometer's heading is read
+through the tilt (at the plant's 65° inclination a tilt error ε reads as about 2ε of
+heading), so fusing it at once pulled the yaw further off; the gate then refused the
+right heading for 5 s while the position controller, steering on a 30° yaw error, flew
+the vehicle 14 m (33 m over UDP, then into the ground).  Now the heading waits with the
+gravity direction for the GPS tilt window, and the vehicle comes back.
+
+The bounds: the attitude 1σ a 1 s gap adds is 0.2 rad per axis, so until the tilt window
+(about 1 s) corrects it the acceleration error is about g·0.2 = 2 m/s² and the
+position error ½·2·1.5² ≈ 2 m (1σ); 5 m is 2.5σ of that, and a third of the flyaway.  At
+the end the hold is back within 1.5 m of where it hovered: the GPS's slow error (0.5 m
+1σ per axis, 60 s correlation, docs/model.md §9) moves by 0.26 m per axis in 9 s, so
+1.5 m is beyond 4σ in the plane.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import all as mavlink
+
+from gcs_tools.inprocess import InProcessLoop
+from gcs_tools.params import ParamClient
+from gcs_tools.vehicle import Target
+from sitl.model.dynamics import X_P, X_V
+
+PLANT_COMPONENT = 25
+T_GAP_S = 27.11
+GAP_S = 1.0
+
+
+@pytest.fixture(scope="module")
+def schedule():
+    from autopilot.schedule import design_schedule
+    return design_schedule()
+
+
+def test_a_gap_that_tumbles_the_vehicle_does_not_fly_it_away(schedule):
+    with InProcessLoop.build(estimator="ekf", takeoff_alt_m=10.0, schedule=schedule,
+                             seed=28) as loop:
+        loop.run_to(T_GAP_S)
+        hover = loop.plant.x[X_P:X_P + 3].copy()
+        assert hover[2] < -9.0, hover                        # in the 10 m hover
+        link = loop.ground()
+        hb = link.wait_vehicle(1, 10.0)
+        assert hb is not None
+        target = Target(hb.get_srcSystem(), PLANT_COMPONENT, hb)
+        ParamClient(link, target, component=PLANT_COMPONENT).set(
+            "SIM_DROP_FOR", GAP_S, mavlink.MAV_PARAM_TYPE_REAL32)
+        t0 = loop.time_s
+        worst, lowest, t = 0.0, -math.inf, t0
+        while t < t0 + 9.0:
+            t += 0.02
+            loop.run_to(t)
+            x = loop.plant.x
+            worst = max(worst, math.hypot(x[X_P] - hover[0], x[X_P + 1] - hover[1]))
+            lowest = max(lowest, x[X_P + 2])
+        end = loop.plant.x
+        back = math.hypot(end[X_P] - hover[0], end[X_P + 1] - hover[1])
+        counts = loop.ap.source.est.health().innovation_rejections
+    figures = (f"departed {worst:.2f} m at most, {back:.2f} m from the hover at the end, "
+               f"lowest {-lowest:.2f} m up; gate counts {counts}")
+    assert counts.get("mag_waits_tilt", 0) > 0, figures       # the heading did wait
+    assert lowest < -5.0, figures                              # caught well above ground
+    assert worst < 5.0, figures
+    assert back < 1.5, figures
+    assert math.hypot(end[X_V], end[X_V + 1]) < 0.3, figures   # and holding again
