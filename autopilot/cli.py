@@ -1,7 +1,7 @@
 """``quadsitl design``: the gain schedule of a vehicle, per working point and mode.
 
 Registered into the ``quadsitl`` command line by ``gcs_tools.cli`` through
-:func:`register`.  User mistakes are raised as :class:`sitl.model.ConfigError`
+:func:`register`.  User mistakes are raised as :class:`sitl.errors.ConfigError`
 (printed as one line by the CLI); this module imports nothing from
 ``gcs_tools`` (the autopilot uses the plant model for design only and the
 ground tools not at all).
@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from sitl.model import ConfigError, load_vehicle
+from sitl.errors import ConfigError
 
 
 
@@ -38,6 +38,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     from .linearize import LinearizationError
     from .lqr import MODES, DesignError, layout
     from .schedule import design_schedule
+    from sitl.model import load_vehicle          # the kernels only when designing
     vehicle = load_vehicle(args.vehicle)          # ConfigError names the file and the key
     try:
         sched = design_schedule(vehicle, cache=not args.no_cache, variant=args.variant)

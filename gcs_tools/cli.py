@@ -24,7 +24,7 @@ import sys
 
 from autopilot import run as autopilot_run
 from sitl import cli as plant_cli
-from sitl.model import ConfigError, TrimError
+from sitl.errors import ConfigError, TrimError
 
 from .errors import UserError
 
@@ -65,13 +65,20 @@ def _cmd_trim(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(process: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; ``process`` ("plant" or "autopilot"): only that
+    subcommand, which is how ``quadsitl up`` starts its processes, so that neither
+    imports the other subcommands' modules (the design command's loads the model's
+    numeric kernels: 0.6 s of CPU in every autopilot start)."""
     parser = argparse.ArgumentParser(
         prog="quadsitl",
         description="MAVLink software-in-the-loop quadrotor: the extended model of "
                     "Zawiski & Blachuta (2014) flown by its LQR controller.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    if process is not None:
+        _add_process(sub, process)
+        return parser
 
     p = sub.add_parser("trim", help="print a steady working point of the vehicle",
                        description="Trim the plant model: hover, or steady flight at a "
@@ -121,8 +128,17 @@ def _subcommand_modules():
     return [launcher, plots, mission, fly, monitor, joystick, params, scenarios, campaign]
 
 
+def _process_command(argv: list[str]) -> str | None:
+    """"plant" or "autopilot" when that is the subcommand ``argv`` names."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in PROCESSES else None
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_process_command(argv))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")

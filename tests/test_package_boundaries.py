@@ -5,7 +5,7 @@ at the top of a module:
 
 - ``sitl`` imports nothing of ``autopilot`` or ``gcs_tools``;
 - ``autopilot`` imports nothing of ``gcs_tools``, and of ``sitl`` only ``sitl.model``
-  (design: trim, linearise, the vehicle file);
+  (design: trim, linearise, the vehicle file) and ``sitl.errors`` (the model's user errors);
 - ``gcs_tools`` imports ``sitl`` and ``autopilot`` only where :data:`GCS_ALLOWED` says,
   each with its reason: the two processes' entry points and ``quadsitl design`` in the
   command line's mapping, the model's public API, and the in-process loop
@@ -32,7 +32,8 @@ GCS_ALLOWED = {
         "sitl.cli": "quadsitl plant: the plant's entry point",
         "autopilot.run": "quadsitl autopilot: the autopilot's entry point",
         "autopilot.cli": "quadsitl design registers itself",
-        "sitl.model": "quadsitl trim, and ConfigError/TrimError printed as one line",
+        "sitl.model": "quadsitl trim",
+        "sitl.errors": "ConfigError/TrimError printed as one line (without the kernels)",
     },
     "gcs_tools.launcher": {
         "sitl.plant": "the plant's default home, to space the vehicles of one launch",
@@ -119,7 +120,8 @@ def test_sitl_imports_neither_autopilot_nor_gcs_tools():
 def test_autopilot_imports_no_gcs_tools_and_of_sitl_only_the_model():
     bad = [f"{where}: {name}" for _, where, name in _all_imports("autopilot")
            if _within(name, "gcs_tools")
-           or (_within(name, "sitl") and not _within(name, "sitl.model"))]
+           or (_within(name, "sitl") and not _within(name, "sitl.model")
+               and not _within(name, "sitl.errors"))]
     assert not bad, bad
 
 
@@ -191,3 +193,23 @@ def test_the_flying_autopilot_does_not_import_the_design_libraries():
                          text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert "LOADED []" in run.stdout, run.stdout
+
+
+def test_quadsitl_up_and_its_processes_parse_their_command_lines_without_the_kernels():
+    """``quadsitl up`` and the autopilot process it starts load no numba (0.6 s of CPU a
+    process: the design command's module and the model's errors used to bring it): the
+    autopilot's command line is built alone, and the full one imports the model only
+    when a command runs.  The plant loads the kernels when it builds its model."""
+    code = ("import sys\n"
+            "from gcs_tools import cli\n"
+            "assert cli._process_command(['-v', 'autopilot', '--instance', '3']) == 'autopilot'\n"
+            "assert cli._process_command(['up', '--lockstep']) is None\n"
+            "names = cli.build_parser('autopilot')._subparsers._group_actions[0].choices\n"
+            "assert sorted(names) == ['autopilot'], sorted(names)\n"
+            "assert 'numba' not in sys.modules\n"
+            "cli.build_parser()\n"
+            "print('NUMBA', 'numba' in sys.modules)\n")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "NUMBA False" in run.stdout, run.stdout

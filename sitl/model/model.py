@@ -15,10 +15,7 @@ from . import dynamics as dyn
 from .frames import dcm_br_from_e123, quat_from_dcm
 from .rotor import rotor_loads, rotor_loads_simple
 from .vehicle import ModelTerms, Vehicle, load_vehicle, resolve_terms
-
-
-class TrimError(RuntimeError):
-    """A working point that does not exist or was not found."""
+from ..errors import TrimError
 
 
 @dataclass(frozen=True)

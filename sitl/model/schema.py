@@ -20,16 +20,9 @@ import typing
 from dataclasses import MISSING
 from typing import Any, Mapping
 
+from ..errors import ConfigError
+
 _REQUIRED = MISSING
-
-
-class ConfigError(ValueError):
-    """A configuration file (vehicle, initial state, ...) is malformed."""
-
-    def __init__(self, source: str, key: str, message: str):
-        self.source = source
-        self.key = key
-        super().__init__(f"{source}: {key}: {message}")
 
 
 def param(unit: str, lo: float = -math.inf, hi: float = math.inf, doc: str = "",

@@ -1,0 +1,22 @@
+"""The plant's user errors, importable without the model's numeric kernels.
+
+``quadsitl`` reports these in one line for every subcommand, so its entry point
+imports them; taking them from :mod:`sitl.model` would load numba (about 0.6 s
+of CPU) into every ``quadsitl`` process, the autopilot's included.
+:mod:`sitl.model` re-exports both.
+"""
+
+from __future__ import annotations
+
+
+class ConfigError(ValueError):
+    """A configuration file (vehicle, initial state, ...) is malformed."""
+
+    def __init__(self, source: str, key: str, message: str):
+        self.source = source
+        self.key = key
+        super().__init__(f"{source}: {key}: {message}")
+
+
+class TrimError(RuntimeError):
+    """A working point that does not exist or was not found."""
