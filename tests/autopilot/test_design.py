@@ -454,7 +454,8 @@ def test_cli_design_text_and_user_error(tmp_path):
 
 
 def test_design_layer_imports_only_sitl_model():
-    """docs/architecture.md: the autopilot may use sitl.model for design, nothing else of sitl."""
+    """docs/architecture.md: the autopilot may use sitl.model for design, nothing else of sitl
+    but the model's user errors (sitl.errors, which sitl.model re-exports)."""
     import ast
 
     import autopilot
@@ -471,5 +472,5 @@ def test_design_layer_imports_only_sitl_model():
             for mod in mods:
                 top = mod.split(".")[0]
                 assert top != "gcs_tools", (name, mod)
-                assert top != "sitl" or mod == "sitl.model" or mod.startswith("sitl.model."), \
-                    (name, mod)
+                assert (top != "sitl" or mod in ("sitl.model", "sitl.errors")
+                        or mod.startswith("sitl.model.")), (name, mod)
