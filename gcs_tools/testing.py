@@ -47,6 +47,7 @@ import ctypes
 import errno
 import fcntl
 import inspect
+import json
 import math
 import os
 import signal
@@ -331,12 +332,17 @@ class SitlVehicle:
         Pace lockstep to this factor of real time (default: as fast as it runs).
     up_args
         Further ``quadsitl up`` arguments, e.g. ``("--variant", "no_gyro")``.
+    params
+        Autopilot parameters in force from the first frame, e.g. ``{"QS_POS_INT": 0}``
+        (the vehicle's own state directory starts with them; :meth:`set_param` acts only
+        once the vehicle runs).
     """
 
     def __init__(self, run_dir: str | Path, *, seed: int = 0, vehicle: str | Path | None = None,
                  design_vehicle: str | Path | None = None, estimator: str = "ekf",
                  initial_state=None, wind_m_s: tuple | None = None,
-                 speed: float | None = None, up_args: tuple = (), lock_dir=None):
+                 speed: float | None = None, up_args: tuple = (), params: dict | None = None,
+                 lock_dir=None):
         if estimator not in ("ekf", "truth"):
             raise ValueError(f"estimator {estimator!r}: 'ekf' or 'truth'")
         self.run_dir = Path(run_dir)
@@ -345,6 +351,7 @@ class SitlVehicle:
         self._settings = dict(vehicle=vehicle, design_vehicle=design_vehicle,
                               initial_state=initial_state, speed=speed, up_args=tuple(up_args))
         self._lock_dir = lock_dir
+        self._params = dict(params or {})
         self.state = VehicleState()
         self.proc: subprocess.Popen | None = None
         self.link: _ObservedLink | None = None
@@ -420,6 +427,10 @@ class SitlVehicle:
         return argv + list(s["up_args"])
 
     def _start(self) -> None:
+        if self._params:                  # the autopilot's parameter file for this instance
+            path = self.run_dir / "state" / f"instance{self.instance}" / "params.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(self._params, indent=1, sort_keys=True) + "\n")
         self.link = _ObservedLink("udpin:127.0.0.1:0", self._observe, heartbeat=False,
                                   tlog=self.run_dir / "harness.tlog")
         self.link.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
@@ -537,6 +548,12 @@ class SitlVehicle:
         """
         import numpy as np
         return np.load(self.run_dir / "truth.npy")
+
+    def control(self):
+        """The autopilot's control log (``control.npy``: its estimate, references and
+        commands every frame), complete after :meth:`stop` like :meth:`truth`."""
+        import numpy as np
+        return np.load(self.run_dir / "control.npy")
 
     # --- time and waiting ---------------------------------------------------------------------
     @property
