@@ -1,0 +1,164 @@
+"""Plant and autopilot as real-time processes, with what real time adds (issue 18).
+
+1. **10 % of the HIL datagrams lost:** the vehicle hovers within 0.5 m.
+   A seeded proxy between the two processes drops 10 % of the datagrams each way: the
+   plant's sensor frames and the autopilot's HIL_ACTUATOR_CONTROLS answers.  A lost
+   frame is a 4 ms step in the autopilot's ``time_usec`` (a gap only beyond its
+   ``imu_dt_max``); a lost answer leaves the ESCs on the previous command for one frame
+   (the plant's actuator time-out is 0.5 s, 125 frames).  Neither may move the hover:
+   from 4 s after the autopilot's first command (the plant's clock runs from its own
+   start, so the vehicle falls until then and is caught), within 0.5 m of where it was
+   then, and the motors never cut.  The bound is the issue's figure.  What loss could
+   do is far less: a lost answer holds the previous command 4 ms longer, a lost frame
+   delays one control step by 4 ms.  Measured in this window (the end of the catch):
+   0.14 m without loss and 0.13 m with it.  So the margin is there to catch a loop that
+   loses its estimate or its peer, not to measure the controller.
+2. **A 1 s sensor gap in real time** (``SIM_DROP_FOR`` through the plant's control port):
+   the lockstep cases are ``tests/reliability/test_sensor_gap.py``; here the plant runs on
+   on the wall clock while nothing reaches the autopilot.  The motors hold the last
+   command for the actuator time-out (0.5 s) and then stop, so the vehicle falls; the
+   autopilot must say so and hold, never reach the ground faster than 1 m/s, and be back
+   in a hover (|v_d| < 0.3 m/s) 6 s after the frames resume.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from gcs_tools.testing import InstanceLease
+from harness import REPO, LossyProxy, PlantProcess, SimClient, airborne_args, free_udp_port
+
+LOSS = 0.1
+RUN_S = 14.0                       # real seconds of the plant's run (--duration)
+SETTLE_S = 4.0                     # the catch after the autopilot's first command (it fell 0.8 s)
+
+
+class _RealTimePair:
+    """``python -m sitl`` (real time) and ``python -m autopilot`` (truth estimator,
+    starting in the air) on a leased instance, the autopilot talking to the plant through
+    ``LossyProxy`` (``loss`` 0: it only relays).  ``run()`` lets the plant's ``--duration``
+    pass, then stops the autopilot and returns the truth log."""
+
+    def __init__(self, tmp_path, loss: float, run_s: float, *plant_args):
+        self.tmp_path, self.loss, self.run_s, self.plant_args = tmp_path, loss, run_s, plant_args
+
+    def __enter__(self) -> "_RealTimePair":
+        self.lease = InstanceLease()
+        n = self.lease.instance
+        # the plant of instance n binds --port + n and takes only system 1 + n, the
+        # autopilot of instance n: a free port for it, less the offset
+        plant_port = free_udp_port()
+        tmp = self.tmp_path
+        self.plant = PlantProcess(tmp, "--instance", n, "--duration", self.run_s, "--seed", 3,
+                                  *airborne_args(tmp, z_m=-30.0), *self.plant_args,
+                                  port=plant_port - n).__enter__()
+        self.proxy = LossyProxy(plant_port, loss=self.loss, seed=11).__enter__()
+        # the autopilot's plant address is --plant-port + its instance: the proxy's
+        argv = [sys.executable, "-m", "autopilot", "--instance", str(n),
+                "--plant-port", str(self.proxy.port - n), "--estimator", "truth",
+                "--start-airborne", "--hold-heading", "0", "--run-dir", str(tmp),
+                "--state-dir", str(tmp / "state")]
+        self.out = open(tmp / "autopilot.out", "w")
+        self.ap = subprocess.Popen(argv, stdout=self.out, stderr=subprocess.STDOUT,
+                                   env=dict(os.environ, PYTHONPATH=str(REPO)), cwd=REPO)
+        return self
+
+    def run(self):
+        code = self.plant.wait(self.run_s + 60.0)
+        self._stop_autopilot()
+        assert code == 0, self.plant.output()
+        return self.plant.truth()
+
+    def _stop_autopilot(self) -> None:
+        if self.ap.poll() is None:
+            self.ap.terminate()
+            try:
+                self.ap.wait(20)
+            except subprocess.TimeoutExpired:
+                self.ap.kill()
+                self.ap.wait()
+
+    def autopilot_log(self) -> str:
+        return (self.tmp_path / "autopilot.out").read_text(errors="replace")
+
+    def __exit__(self, *exc) -> None:
+        try:
+            self._stop_autopilot()
+            self.out.close()
+            self.proxy.__exit__(*exc)
+            self.plant.__exit__(*exc)
+        finally:
+            self.lease.release()
+
+
+def _first_command(truth) -> int:
+    cmd = np.stack([truth[f"u{j}_cmd_V"] for j in range(1, 5)], axis=1)
+    return int(np.flatnonzero(cmd.min(axis=1) > 3.0)[0])
+
+
+def test_ten_percent_hil_loss_in_real_time_hovers_within_half_a_metre(tmp_path):
+    with _RealTimePair(tmp_path, LOSS, RUN_S) as pair:
+        truth = pair.run()
+        dropped, passed = dict(pair.proxy.dropped), dict(pair.proxy.passed)
+    t = truth["t_s"]
+    assert t[-1] > RUN_S - 1.0, t[-1]                          # it did run for the time
+    # the loss was real: about 10 % each way of some 2500 frames and answers
+    for way in ("up", "down"):
+        share = dropped[way] / (dropped[way] + passed[way])
+        assert dropped[way] > 100 and 0.07 < share < 0.13, (dropped, passed)
+    cmd = np.stack([truth[f"u{j}_cmd_V"] for j in range(1, 5)], axis=1)
+    k_on = _first_command(truth)
+    hold = t >= t[k_on] + SETTLE_S
+    assert t[-1] - t[k_on] - SETTLE_S > 4.0, (t[k_on], t[-1])   # 4 s and more to judge
+    pos = np.stack([truth["p_n_m"], truth["p_e_m"], truth["p_d_m"]], axis=1)
+    ref = pos[np.flatnonzero(hold)[0]]
+    dist = np.linalg.norm(pos[hold] - ref, axis=1)
+    figures = (f"{dropped['up']} answers and {dropped['down']} frames lost; control from "
+               f"t = {t[k_on]:.2f} s; largest departure {dist.max():.3f} m over "
+               f"{t[-1] - t[k_on] - SETTLE_S:.1f} s")
+    assert dist.max() < 0.5, figures
+    assert np.all(cmd[k_on:] > 3.0), figures                     # the motors never cut
+    print(figures)
+
+
+GAP_S, ACTUATOR_TIMEOUT_S = 1.0, 0.5
+
+
+def test_a_one_second_sensor_gap_in_real_time_is_caught_and_flown_safely(tmp_path):
+    with _RealTimePair(tmp_path, 0.0, RUN_S) as pair:
+        client = SimClient(pair.plant.control_port, target_system=1 + pair.lease.instance)
+        try:
+            # once the catch is over (as in the loss test), the gap
+            deadline = time.monotonic() + 20.0
+            while time.monotonic() < deadline and client.param_get("SIM_TIME") < 5.0:
+                time.sleep(0.05)
+            client.param_set("SIM_DROP_FOR", GAP_S)
+        finally:
+            client.close()
+        truth = pair.run()
+        log = pair.autopilot_log()
+    t = truth["t_s"]
+    cmd = np.stack([truth[f"u{j}_cmd_V"] for j in range(1, 5)], axis=1)
+    # where the gap was: the motors at zero from the actuator time-out on
+    off = np.flatnonzero(cmd.max(axis=1) == 0.0)
+    off = off[t[off] > t[_first_command(truth)]]
+    assert off.size, "the motors never stopped: no gap?"
+    t_off0, t_off1 = t[off[0]], t[off[-1]]
+    # 0.5 s of motors off in the 1 s gap, less one truth row (20 ms) at each end
+    assert GAP_S - ACTUATOR_TIMEOUT_S - 0.06 < t_off1 - t_off0 < GAP_S - ACTUATOR_TIMEOUT_S + 0.02
+    assert "no sensor frames for" in log and "holding" in log, log[-2000:]
+    on_ground = truth["f_ground_d_N"] < 0.0
+    assert not np.any(on_ground & (t > t_off0) & (np.abs(truth["v_d_m_s"]) > 1.0))
+    fall = np.max(truth["p_d_m"][t > t_off0]) - truth["p_d_m"][off[0]]
+    end = t > t_off1 + 6.0
+    assert np.any(end), (t_off1, t[-1])
+    figures = (f"motors off {t_off0:.2f}-{t_off1:.2f} s, fell {fall:.2f} m, |v_d| at the end "
+               f"{np.max(np.abs(truth['v_d_m_s'][end])):.2f} m/s")
+    assert fall > 0.1, figures                                   # it really fell ...
+    assert np.all(np.abs(truth["v_d_m_s"][end]) < 0.3), figures  # ... and hovers again
+    print(figures)
