@@ -1,4 +1,5 @@
-"""The barometer or the magnetometer dies in a mission: the mission completes (issue 18).
+"""A sensor dies in a mission (issue 18): without the barometer or the magnetometer the
+mission completes; without the GPS the vehicle lands and disarms.
 
 On the in-process loop (the real plant, autopilot and face; deterministic), an EKF
 vehicle flies a 15 m square at 5 m.  Seven seconds into the mission a ground station
@@ -105,3 +106,54 @@ def test_a_sensor_lost_in_a_mission_is_announced_and_the_mission_completes(sched
     assert reached is not None, figures
     assert worst_dz < 2.5, figures
     assert math.hypot(end[0], end[1]) < 1.5, figures
+
+
+def test_the_gps_lost_in_a_mission_lands_in_place_and_disarms(schedule):
+    """GPS OFF in the same mission: with no position to fly it on, the position failsafe
+    lands where the vehicle is (after COM_POS_FS_DELAY) and it disarms on the ground; the
+    mission does not go on (no later waypoint is reached).
+
+    Where it lands is not "in place" to the metre: it was on the first leg at the cruise
+    speed (2 m/s) and flies on for the delay (1 s, 2 m), brakes at MPC_ACC_HOR (1.5 m/s²,
+    1.3 m), and descends 5 m on an estimate coasting on the IMU alone.  Measured: 6.9 m
+    from where the GPS was lost.  10 m is the bound: flown on, the mission would have
+    turned east at (15, 0), which puts every later point more than 10 m away."""
+    items = [WireItem.at_offset(DEFAULT_HOME, n, e, ALT_M, param2=0.5) for n, e in SQUARE]
+    with InProcessLoop.build(estimator="ekf", takeoff_alt_m=ALT_M, schedule=schedule,
+                             seed=4) as loop:
+        loop.run_to(T_MISSION_S)
+        link = loop.ground()
+        hb = link.wait_vehicle(1, 10.0)
+        target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
+        up = run_transfer(link, Upload(target.system, target.component,
+                                       M.MAV_MISSION_TYPE_MISSION, items))
+        assert up.status is Status.SUCCESS, up.reason()
+        command, params = set_mode_command(target, "mission")
+        assert run_command(link, target, command, params).accepted
+        loop.run_to(T_FAIL_S)
+        lost_at = loop.plant.x[X_P:X_P + 3].copy()
+        r = run_command(link, target, M.MAV_CMD_INJECT_FAILURE,
+                        (M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, 0, 0, 0, 0, 0))
+        assert r.accepted, r.describe()
+        t_fail = loop.time_s
+        texts, disarmed, reached, t = [], None, [], t_fail
+        while disarmed is None and t < t_fail + 60.0:
+            t += 0.1
+            loop.run_to(t)
+            for m in link.recv(0.0):
+                if m.get_type() == "STATUSTEXT":
+                    texts.append(m.text)
+                elif m.get_type() == "MISSION_ITEM_REACHED":
+                    reached.append(m.seq)
+                elif (m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+                      and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED):
+                    disarmed = t
+        end = loop.plant.x[X_P:X_P + 3].copy()
+    figures = (f"GPS lost at {t_fail:.1f} s; disarmed at {disarmed} s; landed "
+               f"{math.hypot(end[0] - lost_at[0], end[1] - lost_at[1]):.2f} m from where "
+               f"it was lost; texts {texts}")
+    assert any("GPS lost" in s and "landing" in s for s in texts), figures
+    assert disarmed is not None, figures
+    assert end[2] > -0.3, figures                          # on the ground (CoM on the gear)
+    assert not [seq for seq in reached if seq > 0], (reached, figures)   # no further waypoint
+    assert math.hypot(end[0] - lost_at[0], end[1] - lost_at[1]) < 10.0, figures
