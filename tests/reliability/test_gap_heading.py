@@ -23,6 +23,7 @@ the end the hold is back within 1.5 m of where it hovered: the GPS's slow error 
 from __future__ import annotations
 
 import math
+import os
 
 import pytest
 from pymavlink.dialects.v20 import all as mavlink
@@ -73,3 +74,56 @@ def test_a_gap_that_tumbles_the_vehicle_does_not_fly_it_away(schedule):
     assert worst < 5.0, figures
     assert back < 1.5, figures
     assert math.hypot(end[X_V], end[X_V + 1]) < 0.3, figures   # and holding again
+
+
+@pytest.mark.skipif(os.environ.get("QUADSITL_KNOWN_DEFECTS") != "1",
+                    reason="known defect (see the xfail); QUADSITL_KNOWN_DEFECTS=1 runs it")
+@pytest.mark.xfail(strict=True, reason="known defect, measured: the catch from a 6.5 m/s fall "
+                   "flips the vehicle and it flies 70 m away (see the docstring)")
+def test_a_three_second_gap_on_the_ekf_falls_is_caught_and_holds_again(schedule):
+    """The issue's longest gap, on the EKF (the lockstep UDP cases fly it on the truth):
+    3 s without frames in a 60 m hover, the motors held 0.5 s and then off, so the vehicle
+    falls freely for 2.5 s (about 30 m).  It must be caught in the air and hold again.
+
+    Bounds: caught above 10 m (the free fall is 0.5·g·2.5² ≈ 31 m, plus the catch); at the
+    end within 1.5 m of the hover point horizontally and still (|v| < 0.3 m/s), as in the
+    1 s case above.
+
+    **Not met (a known defect, deterministic):** seed 28, settled at 60 m.  The frames
+    resume with the vehicle falling at 6.5 m/s; the catch pitches it 60-88° and rolls it
+    through ±180° twice, the estimate lags the tumble (its east velocity +7 m/s against a
+    true -5 m/s), and it ends 70 m away, caught at 12.8 m, drifting at 3-4 m/s.  The same
+    gap flown during the climb (at 40 and 41.3 s, seeds 0, 1 and 28) was caught every
+    time, 25-28 m up, ending 0.1-0.7 m from the spot.  What it needs: a catch that levels
+    the vehicle before it arrests the descent (the attitude first, with limited thrust
+    and tilt), so the estimate is not asked to follow a tumble."""
+    with InProcessLoop.build(estimator="ekf", takeoff_alt_m=60.0, schedule=schedule,
+                             seed=28) as loop:
+        t = 30.0
+        loop.run_to(t)
+        while (loop.plant.x[X_P + 2] > -59.0 or abs(loop.plant.x[X_V + 2]) > 0.1) and t < 120.0:
+            t += 0.5
+            loop.run_to(t)                              # up at 60 m and still
+        hover = loop.plant.x[X_P:X_P + 3].copy()
+        assert hover[2] < -59.0, hover
+        link = loop.ground()
+        hb = link.wait_vehicle(1, 10.0)
+        target = Target(hb.get_srcSystem(), PLANT_COMPONENT, hb)
+        ParamClient(link, target, component=PLANT_COMPONENT).set(
+            "SIM_DROP_FOR", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        t0 = loop.time_s
+        worst, lowest, t = 0.0, -math.inf, t0
+        while t < t0 + 15.0:
+            t += 0.02
+            loop.run_to(t)
+            x = loop.plant.x
+            worst = max(worst, math.hypot(x[X_P] - hover[0], x[X_P + 1] - hover[1]))
+            lowest = max(lowest, x[X_P + 2])
+        end = loop.plant.x.copy()
+    back = math.hypot(end[X_P] - hover[0], end[X_P + 1] - hover[1])
+    figures = (f"fell to {-lowest:.1f} m from {-hover[2]:.1f} m; departed {worst:.2f} m at "
+               f"most, {back:.2f} m from the hover at the end")
+    assert hover[2] - lowest < -20.0, figures              # it really fell
+    assert lowest < -10.0, figures                         # caught well above the ground
+    assert back < 1.5, figures
+    assert math.hypot(end[X_V], end[X_V + 1]) < 0.3 and abs(end[X_V + 2]) < 0.3, figures
