@@ -44,26 +44,33 @@ def schedule():
     return design_schedule()
 
 
+def _gap_from_here(loop: InProcessLoop, gap_s: float, watch_s: float):
+    """SIM_DROP_FOR ``gap_s`` now (a ground tool's PARAM_SET to the plant), then ``watch_s``
+    of flight: (hover point, largest horizontal departure from it, the lowest depth)."""
+    hover = loop.plant.x[X_P:X_P + 3].copy()
+    link = loop.ground()
+    hb = link.wait_vehicle(1, 10.0)
+    assert hb is not None
+    target = Target(hb.get_srcSystem(), PLANT_COMPONENT, hb)
+    ParamClient(link, target, component=PLANT_COMPONENT).set(
+        "SIM_DROP_FOR", gap_s, mavlink.MAV_PARAM_TYPE_REAL32)
+    t0 = loop.time_s
+    worst, lowest, t = 0.0, -math.inf, t0
+    while t < t0 + watch_s:
+        t += 0.02
+        loop.run_to(t)
+        x = loop.plant.x
+        worst = max(worst, math.hypot(x[X_P] - hover[0], x[X_P + 1] - hover[1]))
+        lowest = max(lowest, x[X_P + 2])
+    return hover, worst, lowest
+
+
 def test_a_gap_that_tumbles_the_vehicle_does_not_fly_it_away(schedule):
     with InProcessLoop.build(estimator="ekf", takeoff_alt_m=10.0, schedule=schedule,
                              seed=28) as loop:
         loop.run_to(T_GAP_S)
-        hover = loop.plant.x[X_P:X_P + 3].copy()
-        assert hover[2] < -9.0, hover                        # in the 10 m hover
-        link = loop.ground()
-        hb = link.wait_vehicle(1, 10.0)
-        assert hb is not None
-        target = Target(hb.get_srcSystem(), PLANT_COMPONENT, hb)
-        ParamClient(link, target, component=PLANT_COMPONENT).set(
-            "SIM_DROP_FOR", GAP_S, mavlink.MAV_PARAM_TYPE_REAL32)
-        t0 = loop.time_s
-        worst, lowest, t = 0.0, -math.inf, t0
-        while t < t0 + 9.0:
-            t += 0.02
-            loop.run_to(t)
-            x = loop.plant.x
-            worst = max(worst, math.hypot(x[X_P] - hover[0], x[X_P + 1] - hover[1]))
-            lowest = max(lowest, x[X_P + 2])
+        assert loop.plant.x[X_P + 2] < -9.0                  # in the 10 m hover
+        hover, worst, lowest = _gap_from_here(loop, GAP_S, 9.0)
         end = loop.plant.x
         back = math.hypot(end[X_P] - hover[0], end[X_P + 1] - hover[1])
         counts = loop.ap.source.est.health().innovation_rejections
@@ -104,21 +111,8 @@ def test_a_three_second_gap_on_the_ekf_falls_is_caught_and_holds_again(schedule)
         while (loop.plant.x[X_P + 2] > -59.0 or abs(loop.plant.x[X_V + 2]) > 0.1) and t < 120.0:
             t += 0.5
             loop.run_to(t)                              # up at 60 m and still
-        hover = loop.plant.x[X_P:X_P + 3].copy()
-        assert hover[2] < -59.0, hover
-        link = loop.ground()
-        hb = link.wait_vehicle(1, 10.0)
-        target = Target(hb.get_srcSystem(), PLANT_COMPONENT, hb)
-        ParamClient(link, target, component=PLANT_COMPONENT).set(
-            "SIM_DROP_FOR", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)
-        t0 = loop.time_s
-        worst, lowest, t = 0.0, -math.inf, t0
-        while t < t0 + 15.0:
-            t += 0.02
-            loop.run_to(t)
-            x = loop.plant.x
-            worst = max(worst, math.hypot(x[X_P] - hover[0], x[X_P + 1] - hover[1]))
-            lowest = max(lowest, x[X_P + 2])
+        assert loop.plant.x[X_P + 2] < -59.0
+        hover, worst, lowest = _gap_from_here(loop, 3.0, 15.0)
         end = loop.plant.x.copy()
     back = math.hypot(end[X_P] - hover[0], end[X_P + 1] - hover[1])
     figures = (f"fell to {-lowest:.1f} m from {-hover[2]:.1f} m; departed {worst:.2f} m at "

@@ -61,28 +61,35 @@ def schedule():
     return design_schedule()
 
 
+def _mission_then_failure(loop: InProcessLoop, unit: int):
+    """Fly the square from T_MISSION_S, fail ``unit`` (OFF) at T_FAIL_S through MAVLink;
+    the ground link, the failure's time and where the vehicle was then (truth)."""
+    items = [WireItem.at_offset(DEFAULT_HOME, n, e, ALT_M, param2=0.5) for n, e in SQUARE]
+    loop.run_to(T_MISSION_S)
+    link = loop.ground()
+    hb = link.wait_vehicle(1, 10.0)
+    target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
+    up = run_transfer(link, Upload(target.system, target.component,
+                                   M.MAV_MISSION_TYPE_MISSION, items))
+    assert up.status is Status.SUCCESS, up.reason()
+    command, params = set_mode_command(target, "mission")
+    assert run_command(link, target, command, params).accepted
+    loop.run_to(T_FAIL_S)
+    where = loop.plant.x[X_P:X_P + 3].copy()
+    r = run_command(link, target, M.MAV_CMD_INJECT_FAILURE,
+                    (unit, M.FAILURE_TYPE_OFF, 0, 0, 0, 0, 0))
+    assert r.accepted, r.describe()
+    return link, loop.time_s, where
+
+
 @pytest.mark.parametrize("sensor", ["baro", "mag"])
 def test_a_sensor_lost_in_a_mission_is_announced_and_the_mission_completes(schedule, sensor):
     unit, label = UNITS[sensor]
-    items = [WireItem.at_offset(DEFAULT_HOME, n, e, ALT_M, param2=0.5) for n, e in SQUARE]
     bits = _SensorBits()
     with InProcessLoop.build(estimator="ekf", takeoff_alt_m=ALT_M, schedule=schedule,
                              seed=4) as loop:
         loop.ap.add_hil_listener(bits)
-        loop.run_to(T_MISSION_S)
-        link = loop.ground()
-        hb = link.wait_vehicle(1, 10.0)
-        target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
-        up = run_transfer(link, Upload(target.system, target.component,
-                                       M.MAV_MISSION_TYPE_MISSION, items))
-        assert up.status is Status.SUCCESS, up.reason()
-        command, params = set_mode_command(target, "mission")
-        assert run_command(link, target, command, params).accepted
-        loop.run_to(T_FAIL_S)
-        r = run_command(link, target, M.MAV_CMD_INJECT_FAILURE,
-                        (unit, M.FAILURE_TYPE_OFF, 0, 0, 0, 0, 0))
-        assert r.accepted, r.describe()
-        t_fail = loop.time_s
+        link, t_fail, _ = _mission_then_failure(loop, unit)
         texts, reached, worst_dz, t = [], None, 0.0, t_fail
         while reached is None and t < T_END_S:
             t += 0.1
@@ -91,7 +98,7 @@ def test_a_sensor_lost_in_a_mission_is_announced_and_the_mission_completes(sched
             for m in link.recv(0.0):
                 if m.get_type() == "STATUSTEXT":
                     texts.append(m.text)
-                elif m.get_type() == "MISSION_ITEM_REACHED" and m.seq == len(items) - 1:
+                elif m.get_type() == "MISSION_ITEM_REACHED" and m.seq == len(SQUARE) - 1:
                     reached = t
         end = loop.plant.x[X_P:X_P + 3].copy()
     # the sensor is really gone from every frame after the injection (before, it came at
@@ -118,24 +125,9 @@ def test_the_gps_lost_in_a_mission_lands_in_place_and_disarms(schedule):
     1.3 m), and descends 5 m on an estimate coasting on the IMU alone.  Measured: 6.9 m
     from where the GPS was lost.  10 m is the bound: flown on, the mission would have
     turned east at (15, 0), which puts every later point more than 10 m away."""
-    items = [WireItem.at_offset(DEFAULT_HOME, n, e, ALT_M, param2=0.5) for n, e in SQUARE]
     with InProcessLoop.build(estimator="ekf", takeoff_alt_m=ALT_M, schedule=schedule,
                              seed=4) as loop:
-        loop.run_to(T_MISSION_S)
-        link = loop.ground()
-        hb = link.wait_vehicle(1, 10.0)
-        target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
-        up = run_transfer(link, Upload(target.system, target.component,
-                                       M.MAV_MISSION_TYPE_MISSION, items))
-        assert up.status is Status.SUCCESS, up.reason()
-        command, params = set_mode_command(target, "mission")
-        assert run_command(link, target, command, params).accepted
-        loop.run_to(T_FAIL_S)
-        lost_at = loop.plant.x[X_P:X_P + 3].copy()
-        r = run_command(link, target, M.MAV_CMD_INJECT_FAILURE,
-                        (M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, 0, 0, 0, 0, 0))
-        assert r.accepted, r.describe()
-        t_fail = loop.time_s
+        link, t_fail, lost_at = _mission_then_failure(loop, M.FAILURE_UNIT_SENSOR_GPS)
         texts, disarmed, reached, t = [], None, [], t_fail
         while disarmed is None and t < t_fail + 60.0:
             t += 0.1
