@@ -61,11 +61,16 @@ def test_a_killed_worker_loses_and_doubles_no_row(tmp_path):
                            "--no-dashboard", "--scheduler-file", str(sched_file),
                            env=env, log=tmp_path / "scheduler.log"))
         deadline = time.monotonic() + START_TIMEOUT_S
-        while not sched_file.exists():
+        address = None
+        while address is None:
+            # the scheduler writes its file in place: it can exist and be empty or half
+            # written (a CI run on two busy workers read it empty)
             assert procs[0].poll() is None, (tmp_path / "scheduler.log").read_text()
             assert time.monotonic() < deadline, "no scheduler"
-            time.sleep(0.05)
-        address = json.loads(sched_file.read_text())["address"]
+            try:
+                address = json.loads(sched_file.read_text())["address"]
+            except (OSError, ValueError, KeyError):
+                time.sleep(0.05)
         workers = []
         for k in range(2):
             # no nanny: the killed worker stays dead (a nanny would start it again)
