@@ -68,8 +68,8 @@ def _cmd_trim(args: argparse.Namespace) -> int:
 def build_parser(process: str | None = None) -> argparse.ArgumentParser:
     """The whole command line; ``process`` ("plant" or "autopilot"): only that
     subcommand, which is how ``quadsitl up`` starts its processes, so that neither
-    imports the other subcommands' modules (the design command's loads the model's
-    numeric kernels: 0.6 s of CPU in every autopilot start)."""
+    builds the other subcommands' parsers or imports their modules (the ground tools'
+    modules are none of a process's business)."""
     parser = argparse.ArgumentParser(
         prog="quadsitl",
         description="MAVLink software-in-the-loop quadrotor: the extended model of "

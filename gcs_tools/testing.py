@@ -183,6 +183,16 @@ def hold_instances(first: int, count: int = 1, wait_s: float = 600.0) -> list[In
     return held
 
 
+def write_starting_params(state_dir: str | Path, instance: int, params: dict) -> Path:
+    """The autopilot's parameter file for ``instance`` under ``state_dir`` (its
+    ``--state-dir``), holding ``params``: in force from the first frame, and kept apart
+    from every other run's.  Returns the file's path."""
+    path = Path(state_dir) / f"instance{instance}" / "params.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(params, indent=1, sort_keys=True) + "\n")
+    return path
+
+
 def _die_with_parent() -> None:
     """In the child before exec: SIGTERM when the parent dies (Linux), own process group."""
     os.setpgrp()
@@ -427,10 +437,8 @@ class SitlVehicle:
         return argv + list(s["up_args"])
 
     def _start(self) -> None:
-        if self._params:                  # the autopilot's parameter file for this instance
-            path = self.run_dir / "state" / f"instance{self.instance}" / "params.json"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(self._params, indent=1, sort_keys=True) + "\n")
+        if self._params:
+            write_starting_params(self.run_dir / "state", self.instance, self._params)
         self.link = _ObservedLink("udpin:127.0.0.1:0", self._observe, heartbeat=False,
                                   tlog=self.run_dir / "harness.tlog")
         self.link.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)

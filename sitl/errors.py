@@ -1,8 +1,9 @@
 """The plant's user errors, importable without the model's numeric kernels.
 
 ``quadsitl`` reports these in one line for every subcommand, so its entry point
-imports them; taking them from :mod:`sitl.model` would load numba (about 0.6 s
-of CPU) into every ``quadsitl`` process, the autopilot's included.
+imports them; taking them from :mod:`sitl.model` would load numba into every
+``quadsitl`` command, ``quadsitl up``'s launcher and the ground tools included
+(``benchmarks/startup.py``: the launcher's CPU to ready went from 0.37 s to 0.18 s).
 :mod:`sitl.model` re-exports both.
 """
 

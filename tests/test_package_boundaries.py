@@ -196,10 +196,11 @@ def test_the_flying_autopilot_does_not_import_the_design_libraries():
 
 
 def test_quadsitl_up_and_its_processes_parse_their_command_lines_without_the_kernels():
-    """``quadsitl up`` and the autopilot process it starts load no numba (0.6 s of CPU a
-    process: the design command's module and the model's errors used to bring it): the
-    autopilot's command line is built alone, and the full one imports the model only
-    when a command runs.  The plant loads the kernels when it builds its model."""
+    """Parsing a ``quadsitl`` command line loads no numba (the design command's module and
+    the model's errors used to bring it): the processes' command line is built alone,
+    and the full one imports the model only when a command runs.  The launcher and the
+    ground tools then never load it; the plant loads the kernels when it builds its
+    model, and the autopilot when it loads its vehicle file for the gain schedule."""
     code = ("import sys\n"
             "from gcs_tools import cli\n"
             "assert cli._process_command(['-v', 'autopilot', '--instance', '3']) == 'autopilot'\n"

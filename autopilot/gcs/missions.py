@@ -17,8 +17,8 @@ injected clock (wall seconds):
   an item).  The spec's 5 retries are the sender's budget; a vehicle that
   gave up after 1.5 s cancelled uploads a lossy link would have carried (at
   30 % loss each way a request and its answer fail together about half the
-  time, so 6 in a row in one of 25 items about 1 time in 4).  If our final MISSION_ACK is lost the sender
-  repeats its last item; it gets the ACK again.
+  time, so 6 in a row in one of 25 items about 1 time in 4).  If our final
+  MISSION_ACK is lost the sender repeats its last item; it gets the ACK again.
 - **download** (MISSION_REQUEST_LIST, MISSION_COUNT, then the client
   requests each item; MISSION_REQUEST is answered with MISSION_ITEM_INT as
   the spec asks): served from a snapshot taken at MISSION_REQUEST_LIST, so a

@@ -9,7 +9,6 @@ clock.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import signal
@@ -24,7 +23,7 @@ from pymavlink.dialects.v20 import all as mavlink
 
 from ..link import Link
 from ..vehicle import Target, run_command, set_mode_command
-from ..testing import InstanceLease
+from ..testing import InstanceLease, write_starting_params
 
 PLANT_COMPONENT = 25
 READY_TIMEOUT_S = 300.0
@@ -65,9 +64,7 @@ class Session:
         # starting values, so they act from the first frame
         state = self.run_dir / "state"
         if params:
-            path = state / f"instance{self.instance}" / "params.json"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(params, indent=1, sort_keys=True) + "\n")
+            write_starting_params(state, self.instance, params)
         for a in (f"--state-dir={state}", *autopilot_args):
             argv.append(f"--autopilot-arg={a}")
         # the speed factor also paces lockstep (the plant's --speed); pass it through `up`

@@ -64,6 +64,17 @@ def airborne_args(run_dir: Path, z_m: float = -10.0, **kw) -> list:
     return ["--initial-state", str(path)]
 
 
+def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
+    """SIGTERM, and SIGKILL if it has not ended within ``timeout_s``."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 class PlantProcess:
     """``python -m sitl`` with the given arguments, stopped with SIGTERM on exit."""
 
@@ -92,13 +103,7 @@ class PlantProcess:
         return self.proc.wait(timeout)
 
     def __exit__(self, *exc) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc)
         self.log.close()
 
     def output(self) -> str:

@@ -31,7 +31,8 @@ import time
 import numpy as np
 
 from gcs_tools.testing import InstanceLease
-from harness import REPO, LossyProxy, PlantProcess, SimClient, airborne_args, free_udp_port
+from harness import (REPO, LossyProxy, PlantProcess, SimClient, airborne_args, free_udp_port,
+                     stop_process)
 
 LOSS = 0.1
 RUN_S = 14.0                       # real seconds of the plant's run (--duration)
@@ -70,25 +71,16 @@ class _RealTimePair:
 
     def run(self):
         code = self.plant.wait(self.run_s + 60.0)
-        self._stop_autopilot()
+        stop_process(self.ap)
         assert code == 0, self.plant.output()
         return self.plant.truth()
-
-    def _stop_autopilot(self) -> None:
-        if self.ap.poll() is None:
-            self.ap.terminate()
-            try:
-                self.ap.wait(20)
-            except subprocess.TimeoutExpired:
-                self.ap.kill()
-                self.ap.wait()
 
     def autopilot_log(self) -> str:
         return (self.tmp_path / "autopilot.out").read_text(errors="replace")
 
     def __exit__(self, *exc) -> None:
         try:
-            self._stop_autopilot()
+            stop_process(self.ap)
             self.out.close()
             self.proxy.__exit__(*exc)
             self.plant.__exit__(*exc)
