@@ -44,6 +44,7 @@ from .rotor_filter import RotorSpeedFilter
 from .sensor_failures import SensorFailures
 from .flight import FlightConstants, FlightLogic, Phase, VehicleState
 from .flight_params import ParamView
+from .hover_thrust import HoverThrust
 from .mavlink_io import ActuatorPacker, DatagramTransport, MavSocket
 
 log = logging.getLogger(__name__)
@@ -166,7 +167,9 @@ class Autopilot:
         # the land detector's thrust reference: ΣΩ² at the hover trim (V = 0, V_z = 0)
         i_v = int(np.argmin(np.abs(schedule.speeds)))
         i_z = int(np.argmin(np.abs(schedule.climbs)))
-        self.flight.hover_omega_sq = float(np.sum(np.asarray(schedule.omega[i_v, i_z]) ** 2))
+        # at first, learned in flight (autopilot.hover_thrust)
+        self.flight.hover_thrust = HoverThrust(
+            float(np.sum(np.asarray(schedule.omega[i_v, i_z]) ** 2)))
         self.source = TruthSource() if cfg.estimator == "truth" else EkfSource()
         self.truth = self.source if cfg.estimator == "truth" else TruthSource()
         self.use_truth = cfg.estimator == "truth"

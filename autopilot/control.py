@@ -32,16 +32,17 @@ import numpy as np
 
 from .attitude import heading_of_dcm
 from .linearize import C_OMEGA, C_P, C_V, S_P, S_V, controller_state_from_sim
-from .lqr import LAYOUTS, layout
+from .lqr import LAYOUTS, POSITION_INTEGRAL_MODES, layout
 from .schedule import ModeGains, Schedule
 
-MODES = ("hover", "operator", "automatic", "hold")
 # modes whose integrators are the three components in h of a position error:
-# ∫(v − v_ref) in automatic mode, ∫(p − p_ref) in hold
-_H_INTEGRATORS = ("automatic", "hold")
+# ∫(v − v_ref) in automatic mode, ∫(p − p_ref) in hold and track
+_H_INTEGRATORS = ("automatic",) + POSITION_INTEGRAL_MODES
 # hold mode integrates a position error only within this band (2 × the Bryson table's
 # position_max_m of 0.5 m); the held 4.6 m/s gust peaks at 0.28 m, well inside it
 HOLD_INTEGRATION_BAND_M = 1.0
+# the track mode integrates only across the reference's motion above this speed
+TRACK_MOVING_M_S = 0.1
 # index arrays of each mode's plant states in the controller state
 _PLANT_INDEX = {mode: np.array(lay.plant_states) for mode, lay in LAYOUTS.items()}
 
@@ -77,6 +78,7 @@ class LqrController:
         self._gains_key = None
         self._gains: ModeGains | None = None
         self._heading = None              # ψ_ri of the last frame (automatic integrators)
+        self._gains_last: ModeGains | None = None     # the law of the last frame
         self._ff_omega, self._ff_u = _thrust_ff_gains(schedule)
 
     def reset(self) -> None:
@@ -84,6 +86,7 @@ class LqrController:
         self.integrators = np.zeros(0)
         self.u_last = None
         self._heading = None
+        self._gains_last = None
 
     def gains(self, sp: Setpoint) -> ModeGains:
         key = (sp.mode, sp.speed_m_s, sp.climb_m_s)
@@ -117,7 +120,12 @@ class LqrController:
         if sp.mode != self.mode:
             if sp.mode == "automatic":
                 self.integrators = np.clip(p_err, -self.integrator_limit, self.integrator_limit)
-            elif sp.mode == "hold":
+            elif sp.mode in POSITION_INTEGRAL_MODES and self.mode in POSITION_INTEGRAL_MODES:
+                # hold ↔ track (a leg's end, the next leg): the integrators hold what the
+                # vehicle has learned of a steady wind; the new design's get the values
+                # whose term K_I ∫p makes the same voltages, so the wind stays compensated
+                self.integrators = self._carried(gains, ni)
+            elif sp.mode in POSITION_INTEGRAL_MODES:
                 # ∫(p − p_ref) starts empty: it is zero on a vehicle at rest on its point in
                 # still air, which is where Hold begins (after its brake). A bumpless start
                 # would load it with the difference of two designs' proportional terms,
@@ -148,16 +156,27 @@ class LqrController:
         elif ni and not self.saturated:
             errs = np.array([p_err[k - C_P] if k < C_V else v_err[k - C_V]
                              for k in lay.integrated])
-            if sp.mode == "hold":
+            if sp.mode in POSITION_INTEGRAL_MODES:
                 # ∫p learns a steady disturbance (wind), not a transient: an axis whose
                 # error is beyond twice the design's acceptable position excursion (a fall
                 # after a sensor gap, a step of the point) does not integrate, or the
                 # integral winds up over the climb back and overshoots
                 errs[np.abs(errs) > HOLD_INTEGRATION_BAND_M] = 0.0
+                if sp.mode == "track":
+                    errs = _across(errs, sp.v_ref_ned, psi)
             lim = self.integrator_limit
             self.integrators = np.minimum(np.maximum(self.integrators + dt * errs, -lim), lim)
         self.u_last = u
+        self._gains_last = gains
         return u
+
+    def _carried(self, gains: ModeGains, ni: int) -> np.ndarray:
+        """The new design's ∫p giving the last frame's integral term K_I ∫p."""
+        last = self._gains_last
+        n_last = last.K.shape[1] - ni
+        term = last.K[:, n_last:] @ self.integrators
+        xi, *_ = np.linalg.lstsq(gains.K[:, gains.K.shape[1] - ni:], term, rcond=None)
+        return np.clip(xi, -self.integrator_limit, self.integrator_limit)
 
     def _bumpless(self, gains: ModeGains, xp: np.ndarray, ni: int) -> np.ndarray:
         """Integrator values that make the new mode's command equal the last one."""
@@ -170,6 +189,22 @@ class LqrController:
         target = gains.u0 - K_p @ (xp - gains.x0[:n]) - self.u_last
         xi, *_ = np.linalg.lstsq(K_i, target, rcond=None)
         return np.clip(xi, -self.integrator_limit, self.integrator_limit)
+
+
+def _across(errs: np.ndarray, v_ref_ned: np.ndarray, psi: float) -> np.ndarray:
+    """``errs`` (components in h) less their part along the reference's motion: on a leg the
+    track mode integrates the error across the path only.  Along it, the lag of the
+    vehicle behind an accelerating reference would wind ∫p up over every speed change
+    and unwind it slowly after (its pole is 0.26 rad/s); a steady wind along the path
+    leaves a lag there, which the hold at the leg's end removes.  At rest (a corner's
+    turn, the end) every axis integrates."""
+    vn, ve, vd = float(v_ref_ned[0]), float(v_ref_ned[1]), float(v_ref_ned[2])
+    speed = math.sqrt(vn * vn + ve * ve + vd * vd)
+    if speed < TRACK_MOVING_M_S:
+        return errs
+    c, s = math.cos(psi), math.sin(psi)
+    u = np.array([c * vn + s * ve, -s * vn + c * ve, vd]) / speed
+    return errs - u * float(errs @ u)
 
 
 def _thrust_ff_gains(schedule):

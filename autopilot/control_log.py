@@ -16,7 +16,7 @@ import numpy as np
 
 from .attitude import heading_of_dcm
 
-MODE_CODES = {"hover": 0, "operator": 1, "automatic": 2, "hold": 3}
+MODE_CODES = {"hover": 0, "operator": 1, "automatic": 2, "hold": 3, "track": 4}
 COLUMNS = (["t_s"] + [f"p_{a}_m" for a in "ned"] + [f"v_{a}_m_s" for a in "ned"]
            + [f"q{k}" for k in range(4)] + [f"w_{a}_rad_s" for a in "xyz"]
            + [f"omega{j}_rad_s" for j in range(1, 5)]

@@ -51,6 +51,7 @@ from .flight_state import (FlightConstants, OffboardTarget, Phase, PhaseError, P
                            Reference, StepOutput, Sticks, VehicleState, next_phase, tilted_frame)
 from .flight_pilot_steps import OffboardStep, OperatorStage, OperatorStep
 from .flight_steps import FollowStage, FollowStep, HoldStep, LandStep, Step, TakeoffStep
+from .hover_thrust import HoverThrust
 from .trajectory import (G_M_S2, Line, MotionLimits, Path, ProfileError, RefPoint, SpeedCaps,
                          Trajectory, Zone, change_distance, plan_profile, wrap_pi)
 
@@ -92,7 +93,7 @@ class FlightLogic:
         self.target_alt_m = constants.takeoff_alt_m
         # land detector inputs the app sets: ΣΩ² at hover (None: thrust unknown) and the
         # last accelerometer reading (body FRD, m/s²; None: not reported)
-        self.hover_omega_sq: float | None = None
+        self.hover_thrust: HoverThrust | None = None     # the land detector's T_hover
         self.specific_force_b = None
 
     # --- status ----------------------------------------------------------------------------
@@ -246,7 +247,11 @@ class FlightLogic:
         vertical = all(abs(p.sample(0.0)[1][2]) > 0.999 for p in path.pieces)
         lim = self.vertical_limits() if vertical else self.limits()
         return Trajectory(path, plan_profile(zones, lim, 0.0, set(stops or ())), t0, heading,
-                          zones)
+                          zones, turn_rate_rad_s=self.yaw_rate_auto_rad_s())
+
+    def yaw_rate_auto_rad_s(self) -> float:
+        """r's yaw rate in the automatic modes' turns on the spot (MPC_YAWRAUTO_MAX)."""
+        return math.radians(self.param("MPC_YAWRAUTO_MAX"))
 
     def brake_trajectory(self, p0, v0, heading: float, t0: float) -> Trajectory | None:
         """A stop along the current velocity (jerk-limited, from zero acceleration), r kept at
@@ -277,7 +282,8 @@ class FlightLogic:
     def auto_setpoint(self, rp: RefPoint) -> Setpoint:
         """Automatic mode about the working point (speed along h, climb) of the reference,
         r yawed to ``rp.heading_rad`` and tilted by the reference acceleration (the thrust
-        direction that produces it), so the attitude error is zero on the reference."""
+        direction that produces it), so the attitude error is zero on the reference; with
+        ``QS_POS_INT`` the track mode, which adds ∫(p − p_ref) (not the paper's)."""
         psi = rp.heading_rad
         c, s = math.cos(psi), math.sin(psi)
         a = rp.a_ned
@@ -288,7 +294,8 @@ class FlightLogic:
         v = rp.v_ned
         speed = c * v[0] + s * v[1]
         thrust = math.sqrt(a_fwd * a_fwd + a_right * a_right + g_eff * g_eff) - G_M_S2
-        return Setpoint("automatic", tilted_frame(psi, pitch, roll), np.zeros(3), speed, -v[2],
+        mode = "track" if self.param("QS_POS_INT") >= 0.5 else "automatic"
+        return Setpoint(mode, tilted_frame(psi, pitch, roll), np.zeros(3), speed, -v[2],
                         rp.p_ned.copy(), v.copy(), thrust)
 
     def operator_setpoint(self, R_ir, z_ref: float, climb: float, v_z_ref: float | None = None
@@ -326,6 +333,11 @@ class FlightLogic:
         if self.phase is Phase.DISARMED:
             self._R_prev = None
             return None
+        if (self.phase is Phase.AIRBORNE and self.hover_thrust is not None
+                and self.specific_force_b is not None):
+            w = state.omega_rad_s
+            self.hover_thrust.update(dt, float(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+                                               + w[3] * w[3]), float(self.specific_force_b[2]))
         if self.step is None or self.step.done:
             self._advance(state)
         sp = None

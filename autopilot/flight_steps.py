@@ -84,7 +84,7 @@ class _Turn:
     """r turned on the spot from ψ0 to ψ1 by a jerk-limited profile."""
 
     def __init__(self, fl, psi0: float, psi1: float, t0: float):
-        rate = math.radians(fl.param("MPC_YAWRAUTO_MAX"))
+        rate = fl.yaw_rate_auto_rad_s()
         self.prof, self.sign = heading_profile(psi0, psi1, rate, 2.0 * rate, 8.0 * rate)
         self.psi0, self.t0 = psi0, t0
 
@@ -383,16 +383,21 @@ class LandStep(Step):
             self._xy = self._xy + d[:2]
             self._z0 += float(d[2])
 
-    def _touchdown(self, fl, state, v_ref_down: float) -> bool:
+    def _touchdown(self, fl, state, v_ref_down: float, dt: float) -> bool:
         """The land detector (autopilot.land_detector): thrust, specific force and v_z,
         horizontal speed only with GPS; without rotor speeds, hover thrust or an
         accelerometer, the old rule (stopped while the reference goes on down)."""
         t = state.t_s
         omega_sq = float(np.sum(np.asarray(state.omega_rad_s) ** 2))
-        if fl.hover_omega_sq and omega_sq > 0.0 and fl.specific_force_b is not None:
+        if fl.hover_thrust is not None and omega_sq > 0.0 and fl.specific_force_b is not None:
             v = state.v_ned
+            if (self.detector.state is LandState.AIRBORNE
+                    and abs(v[2]) >= self.detector.p.z_vel_max_m_s):
+                # clearly moving down, so in the air: the thrust reference goes on learning
+                # (a descent through the air changes the thrust per ΣΩ² as a wind does)
+                fl.hover_thrust.update(dt, omega_sq, float(fl.specific_force_b[2]))
             st = self.detector.update(
-                t, descending=v_ref_down > 0.0, thrust_ratio=omega_sq / fl.hover_omega_sq,
+                t, descending=v_ref_down > 0.0, thrust_ratio=fl.hover_thrust.ratio(omega_sq),
                 specific_force_z_b=float(fl.specific_force_b[2]), v_z_m_s=float(v[2]),
                 v_xy_m_s=None if self.blind else math.hypot(v[0], v[1]),
                 rate_rad_s=float(np.linalg.norm(state.w_b)))
@@ -428,7 +433,7 @@ class LandStep(Step):
         z_ref = self._z0 + s
         p_ref = np.array([self._xy[0], self._xy[1], z_ref])
         v_ref = np.array([0.0, 0.0, v])
-        if self._touchdown(fl, state, v):
+        if self._touchdown(fl, state, v, dt):
             self._landed_t = t
             fl.emit("landed")
             if self.on_landed:

@@ -15,6 +15,7 @@ Each mode feeds back a subset of the 16 controller states of
 | operator   | angles, rates, Ω, z, v_z, ∫(z − z_ref)  (§4.2)    | 13 |
 | automatic  | angles, rates, Ω, v^h, ∫(v^h − v_ref)  (§4.3)     | 16 |
 | hold       | angles, rates, Ω, p^h, v^h, ∫(p^h − p_ref)         | 19 |
+| track      | the same states as hold, a softer ∫p weight         | 19 |
 
 ``hold`` is not the paper's: its hover design has no position integral, so a
 steady wind leaves a steady offset (about 1 m in the 4.6 m/s gust of its Fig.
@@ -24,6 +25,22 @@ that hold a point (Hold, Position with the sticks centred, the end of a leg,
 a loiter, the final descent) hold it in a steady wind as PX4 and ArduPilot
 do.  It is the default for users and switched by ``QS_POS_INT``; the paper's
 scenarios fly ``hover``.
+
+``track`` (not the paper's either) flies the legs of a mission, a Return and the
+descent of a Land when ``QS_POS_INT`` is on.  The paper's automatic mode feeds back
+∫(v − v_ref) dt, which against a reference moving along the leg is the position
+error itself: a PD law on position about the moving reference, with no integral,
+so a steady crosswind leaves a steady cross-track offset (1.1 m in 5 m/s).
+``track`` adds the integral of that error, ∫(p − p_ref) dt = ∫∫(v − v_ref) dt,
+and drives the cross-track error to zero.  Its weight is softer than hold's
+(``track_integral_max_m_s``, 2 m·s): on a leg the reference moves, and a vehicle
+held hard on an estimate that wanders (the GPS's slow error) follows the wander
+with its true speed.  Measured on the EKF along the §4.3 profile, the largest
+speed error was 3.7 % with the paper's design, 10.8 % with hold's 0.5 m·s and
+7.4 % with 2 m·s.  While the reference moves, track integrates only the error
+across its motion (along it, the lag behind every speed change would wind the
+slow integral up).  Hold and track share their integrators (components in h): a
+change between them carries the learned wind across (:mod:`autopilot.control`).
 
 In operator mode the sticks set the attitude of r, so horizontal position
 and velocity are not fed back (they would fight the pilot).  In automatic
@@ -51,7 +68,7 @@ import numpy as np
 
 from .linearize import C_ANG, C_OMEGA, C_P, C_V, C_W, N_CTRL, STATE_NAMES
 
-MODES = ("hover", "operator", "automatic", "hold")
+MODES = ("hover", "operator", "automatic", "hold", "track")
 
 
 class DesignError(RuntimeError):
@@ -74,6 +91,8 @@ class DesignWeights:
     # integrators, puts its slowest pole at 1.01 rad/s with the design's smallest
     # damping unchanged (0.751); 2 m·s would leave a 0.26 rad/s pole (4 s to settle)
     position_integral_max_m_s: float = 0.5
+    # ∫p of the track mode on legs (not the paper's): softer, see the module docstring
+    track_integral_max_m_s: float = 2.0
     voltage_max_V: float = 2.0
 
     def __post_init__(self):
@@ -114,7 +133,10 @@ LAYOUTS = {
     "automatic": ModeLayout("automatic", _CORE + (C_V, C_V + 1, C_V + 2),
                             (C_V, C_V + 1, C_V + 2)),
     "hold": ModeLayout("hold", tuple(range(N_CTRL)), (C_P, C_P + 1, C_P + 2)),
+    "track": ModeLayout("track", tuple(range(N_CTRL)), (C_P, C_P + 1, C_P + 2)),
 }
+# the modes whose integrators are ∫(p − p_ref) on the three axes in h
+POSITION_INTEGRAL_MODES = ("hold", "track")
 
 
 def layout(mode: str) -> ModeLayout:
@@ -153,7 +175,8 @@ def bryson(weights: DesignWeights, mode: str) -> tuple[np.ndarray, np.ndarray]:
     """(Q, R) of a mode from the Bryson table."""
     lay = layout(mode)
     x_max = [_state_max(weights, k) for k in lay.plant_states]
-    i_max = weights.position_integral_max_m_s if mode == "hold" else weights.integrator_max
+    i_max = {"hold": weights.position_integral_max_m_s,
+             "track": weights.track_integral_max_m_s}.get(mode, weights.integrator_max)
     x_max += [i_max] * len(lay.integrated)
     Q = np.diag(1.0 / np.square(x_max))
     R = np.eye(4) / weights.voltage_max_V ** 2

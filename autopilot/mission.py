@@ -246,7 +246,7 @@ class MissionRunner:
             caps = [self._caps(fl_, leg_speeds[piece_leg[k]]) for k in range(len(path.pieces))]
             zones = path.zones(caps)
             return Trajectory(path, plan_profile(zones, fl_.limits(), 0.0, set(stops)), t0, psi,
-                              zones)
+                              zones, turn_rate_rad_s=fl_.yaw_rate_auto_rad_s())
 
         def on_mark(k):
             self.store.reached(seqs[k])

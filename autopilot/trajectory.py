@@ -450,11 +450,29 @@ class RefPoint:
     done: bool                    # the profile has ended (at rest at the end)
 
 
+@dataclass(frozen=True)
+class StopTurn:
+    """r turned on the spot where the profile rests inside the path: from ψ0, the
+    direction ``sign``, by |Δψ| along ``profile``, starting at the profile's time
+    ``t_profile_s`` (the time the turn takes is added to the trajectory's)."""
+    t_profile_s: float
+    s_m: float
+    psi0: float
+    sign: float
+    profile: SpeedProfile
+
+
 class Trajectory:
-    """A path, a speed profile along it and a start time: the automatic mode's reference."""
+    """A path, a speed profile along it and a start time: the automatic mode's reference.
+
+    With ``turn_rate_rad_s`` (the steps pass ``MPC_YAWRAUTO_MAX``) the reference rests
+    at each stop inside the path while r turns to the next piece's heading
+    (:class:`StopTurn`); with a fixed heading there is nothing to turn.
+    """
 
     def __init__(self, path: Path, profile: SpeedProfile, t_start_s: float,
-                 heading_rad: float, zones: list[Zone] | None = None):
+                 heading_rad: float, zones: list[Zone] | None = None,
+                 turn_rate_rad_s: float | None = None):
         if abs(profile.length_m - path.length_m) > 1e-6:
             raise ValueError("profile and path lengths differ")
         self.path = path
@@ -474,10 +492,41 @@ class Trajectory:
             ahead = [h for h in own[k:] if h is not None]
             behind = [h for h in own[:k] if h is not None]
             self._fallback.append(ahead[0] if ahead else behind[-1] if behind else self._heading)
+        self.turns = self._turns_at_stops(turn_rate_rad_s) if turn_rate_rad_s else []
+
+    def _turns_at_stops(self, rate: float) -> list[StopTurn]:
+        """Where the profile comes to rest inside the path (a corner too sharp to blend)
+        and the path's heading changes there, r turns on the spot before going on, by the
+        same jerk-limited profile as a step's first turn: without it the heading would
+        step (by 180° where a mission doubles back), and the yaw loop, saturated for a
+        second, would throw the vehicle about a metre off its point."""
+        prof = self.profile
+        turns = []
+        for t0, s0, v0 in zip(prof._t0, prof._s0, prof._v0):
+            if t0 <= 0.0 or v0 > 1e-9 or s0 >= prof.length_m - 1e-6:
+                continue
+            psi0, psi1 = self._heading_at(s0 - 1e-6), self._heading_at(s0 + 1e-6)
+            if abs(wrap_pi(psi1 - psi0)) <= math.radians(0.5):
+                continue
+            turn, sign = heading_profile(psi0, psi1, rate, 2.0 * rate, 8.0 * rate)
+            turns.append(StopTurn(t0, s0, psi0, sign, turn))
+        return turns
+
+    def _heading_at(self, s: float) -> float:
+        s = min(max(s, 0.0), self.path.length_m)
+        _, tan, _ = self.path.sample(s)
+        k_idx = max(bisect.bisect_right(self.path.starts, s) - 1, 0)
+        if math.hypot(tan[0], tan[1]) >= 0.05:
+            return math.atan2(tan[1], tan[0])
+        return self._fallback[k_idx]
 
     @property
     def t_end_s(self) -> float:
-        return self.t_start_s + self.profile.duration_s
+        return (self.t_start_s + self.profile.duration_s
+                + sum(turn.profile.duration_s for turn in self._active_turns()))
+
+    def _active_turns(self) -> list[StopTurn]:
+        return self.turns if self.fixed_heading is None else []
 
     def first_heading(self) -> float:
         if self.fixed_heading is not None:
@@ -485,7 +534,17 @@ class Trajectory:
         return self._fallback[0] if self._fallback else self._heading
 
     def sample(self, t_s: float) -> RefPoint:
-        s, v, a = self.profile.sample(t_s - self.t_start_s)
+        tau = t_s - self.t_start_s                 # the profile's time: less the turns done
+        for turn in self._active_turns():
+            if tau < turn.t_profile_s:
+                break
+            if tau < turn.t_profile_s + turn.profile.duration_s:
+                turned, _, _ = turn.profile.sample(tau - turn.t_profile_s)
+                p, _, _ = self.path.sample(turn.s_m)
+                return RefPoint(p, np.zeros(3), np.zeros(3),
+                                wrap_pi(turn.psi0 + turn.sign * turned), turn.s_m, 0.0, False)
+            tau -= turn.profile.duration_s
+        s, v, a = self.profile.sample(tau)
         if not self.path.pieces:
             return RefPoint(np.zeros(3), np.zeros(3), np.zeros(3), self._heading, 0.0, 0.0, True)
         p, tan, k = self.path.sample(s)

@@ -160,8 +160,10 @@ def test_continuous_design_holds_at_the_250_hz_loop(schedule):
         # Bounds: that shift ×2, and the slowest pole keeps at least half its decay rate
         # (|z| < exp(−½ ζ |s| T) with ζ |s| = 0.751 × 1.02).  (Measured: |z| 0.99697,
         # ζ 0.756, |s| 18.97.)  A loop that the hold destabilised has |z| ≥ 1.
+        # track's slowest pole is the real 0.259 rad/s of its soft ∫p (the next test)
+        slowest_decay = 0.259 if mode == "track" else 0.751 * 1.02
         shift = 2 * 18.4 * (1 / 250) / 2
-        assert np.max(np.abs(z)) < math.exp(-0.5 * 0.751 * 1.02 / 250)
+        assert np.max(np.abs(z)) < math.exp(-0.5 * slowest_decay / 250)
         assert np.min(-s.real / np.abs(s)) > 0.751 - shift
         assert np.max(np.abs(s)) < 18.4 * (1 + shift)
 
@@ -206,18 +208,21 @@ def test_operator_and_automatic_closed_loop(schedule):
 
 
 def test_every_working_point_is_stable_and_damped(schedule):
-    """All 12 points × 3 modes: Re s < −0.8, min ζ ≥ 0.75, 0.95 ≤ |s| ≤ 20 rad/s.
+    """All 12 points × every mode: Re s < −0.8, min ζ ≥ 0.75, 0.95 ≤ |s| ≤ 20 rad/s.
 
     Bounds stated with a little room around the computed range (ζ 0.751–0.760,
-    |s| 0.978–18.50, largest Re s −0.845 (operator) over the grid).
+    |s| 0.978–18.50, largest Re s −0.845 (operator) over the grid).  The track mode
+    is slower by design: its ∫p entry of 2 m·s (lqr.DesignWeights) leaves a real pole
+    at 0.259 rad/s at every point, so its bound is 0.25.
     """
     for mode in MODES:
         p = schedule.poles[mode]
+        slowest = 0.25 if mode == "track" else 0.8
         assert p.shape[:2] == (4, 3)
-        assert np.all(p.real < -0.8)
+        assert np.all(p.real < -slowest), (mode, p.real.max())
         zeta = -p.real / np.abs(p)
         assert np.all(zeta.min(axis=2) >= 0.75), (mode, zeta.min(axis=2))
-        assert np.all(np.abs(p).min(axis=2) >= 0.95)
+        assert np.all(np.abs(p).min(axis=2) >= (0.25 if mode == "track" else 0.95))
         assert np.all(np.abs(p).max(axis=2) <= 20.0)
         # the stored poles are those of the stored gains
         i, j = 3, 2

@@ -32,7 +32,7 @@ HOME = (50.2885, 18.6773, 0.0)          # the plant's default home (sitl.plant.D
 AIRBORNE_10M = {"position_ned_m": [0.0, 0.0, -10.0], "airborne": True}
 MAVLINK = gcs_available()
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
-LQR_HOVER, LQR_OPERATOR, LQR_AUTOMATIC = 0, 1, 2     # control.npy mode codes
+LQR_OPERATOR = 1                                     # control.npy's operator-mode code
 
 
 def wp(seq, n, e, alt, cmd=16, p1=0.0, p2=0.0, p3=0.0, p4=NAN, home=HOME):
@@ -66,6 +66,14 @@ def to_plant(port: int, msg) -> None:
 def first_time(t, cond):
     k = np.flatnonzero(cond)
     return t[k[0]] if len(k) else None
+
+
+def return_started(ctl, t0: float):
+    """When the control log's reference first moves after ``t0``: a Return from a hold
+    begins with its climb to RTL_RETURN_ALT (the LQR mode does not tell it: with the
+    position integral, the users' default, the climb flies in the hold design too)."""
+    v_ref = np.stack([ctl[f"v_ref_{a}_m_s"] for a in "ned"], axis=1)
+    return first_time(ctl["t_s"], (ctl["t_s"] > t0) & (np.linalg.norm(v_ref, axis=1) > 0.01))
 
 
 def truth_arrays(log):
@@ -344,8 +352,7 @@ def test_battery_low_returns(tmp_path):
             m.wait_sim(4.0)
         t_set = m.plant_event_time("SIM_BAT_SOC")
         ctl = m.control()
-        # Return starts with the climb to RTL_RETURN_ALT: hover → automatic
-        t_ret = first_time(ctl["t_s"], (ctl["t_s"] > t_set) & (ctl["mode"] == LQR_AUTOMATIC))
+        t_ret = return_started(ctl, t_set)
         assert any("battery low" in s for s in m.texts)
     else:
         f = UdpFlight(tmp_path, initial_state=start, start_airborne=True)
@@ -381,7 +388,7 @@ def test_ground_station_heartbeat_loss_returns(tmp_path):
             t_stop = m.sim_s
             m.wait_sim(t_stop + timeout + 2.0)
         ctl = m.control()
-        t_ret = first_time(ctl["t_s"], (ctl["t_s"] > t_stop) & (ctl["mode"] == LQR_AUTOMATIC))
+        t_ret = return_started(ctl, t_stop)
         assert any("ground station" in s for s in m.texts)
         # Not before the time-out on one of the clocks.  Sim: the vehicle heard the last
         # heartbeat no earlier than the sim time this GCS knew when it sent it (that view

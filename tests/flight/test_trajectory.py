@@ -211,3 +211,47 @@ def test_arc_rejects_nothing_silently():
         MotionLimits(accel_m_s2=0.0)
     arc = Arc([10, 0, 0], np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), 2.0)
     assert arc.length_m == pytest.approx(2.0 * math.pi / 2)
+
+
+def test_a_stop_where_the_path_doubles_back_turns_r_on_the_spot_before_going_on():
+    # 10 m north and back: the corner is too sharp to blend, the profile stops there, and
+    # the path's heading changes by 180°. r turns at the yaw rate, the reference at rest.
+    rate = math.radians(45.0)
+    path, _, stops = polyline_path([[0, 0, -5], [10, 0, -5], [0, 0, -5]], [0, 2, 0])
+    assert stops == [1]
+    zones = path.zones(SpeedCaps(2.0, 1.0, 1.0, 1.5))
+    prof = plan_profile(zones, LIM, 0.0, set(stops))
+    plain = Trajectory(path, prof, 0.0, 0.0, zones)
+    traj = Trajectory(path, prof, 0.0, 0.0, zones, turn_rate_rad_s=rate)
+    (turn,) = traj.turns
+    assert turn.s_m == pytest.approx(10.0) and abs(turn.psi0) < 1e-9
+    # the turn's time is the jerk-limited heading profile's (rate, 2 rate/s, 8 rate/s²)
+    expect, _ = heading_profile(0.0, math.pi, rate, 2 * rate, 8 * rate)
+    assert traj.t_end_s - plain.t_end_s == pytest.approx(expect.duration_s)
+    assert expect.duration_s > math.pi / rate            # at least 4 s at 45°/s
+    t = np.arange(0.0, traj.t_end_s + 0.5, 0.01)
+    pts = [traj.sample(x) for x in t]
+    heading = np.unwrap([p.heading_rad for p in pts])
+    rates = np.abs(np.diff(heading)) / 0.01
+    # the heading never steps: at most the yaw rate (1 % for the sampling)
+    assert rates.max() <= rate * 1.01
+    assert abs(heading[-1] - heading[0]) == pytest.approx(math.pi, abs=1e-6)
+    # during the turn the reference rests at the corner
+    turning = np.flatnonzero((rates > 1e-3))
+    for k in turning:
+        assert np.allclose(pts[k].p_ned, [10, 0, -5], atol=1e-6)
+        assert np.allclose(pts[k].v_ned, 0.0)
+    assert pts[-1].done and np.allclose(pts[-1].p_ned, [0, 0, -5], atol=1e-6)
+    # without a turn rate the heading steps by 180° at the corner (the old reference)
+    old = np.unwrap([plain.sample(x).heading_rad for x in t])
+    assert np.abs(np.diff(old)).max() == pytest.approx(math.pi, abs=1e-6)
+
+
+def test_a_fixed_heading_has_no_turns_at_its_stops():
+    path, _, stops = polyline_path([[0, 0, -5], [10, 0, -5], [0, 0, -5]], [0, 2, 0])
+    zones = path.zones(SpeedCaps(2.0, 1.0, 1.0, 1.5))
+    prof = plan_profile(zones, LIM, 0.0, set(stops))
+    traj = Trajectory(path, prof, 0.0, 0.0, zones, turn_rate_rad_s=math.radians(45.0))
+    traj.fixed_heading = 0.3
+    assert traj.t_end_s == pytest.approx(prof.duration_s)
+    assert {traj.sample(x).heading_rad for x in np.linspace(0, traj.t_end_s, 50)} == {0.3}

@@ -35,12 +35,6 @@ def _mission(lat0: float, lon0: float) -> list:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(os.environ.get("QUADSITL_KNOWN_DEFECTS") != "1",
-                    reason="known defect (see the xfail); QUADSITL_KNOWN_DEFECTS=1 runs it")
-@pytest.mark.xfail(strict=True, reason="goal not met yet: measured cross-track RMS 1.10 m "
-                   "(max 3.1 m) and touchdown 1.26 m from the point (seed 7, truth); the "
-                   "automatic mode's ∫v removes a steady cross-track error only slowly, and "
-                   "a 5 m/s wind is outside the 0-3 m/s working points the design covers")
 def test_mission_in_a_5_m_s_crosswind_stays_on_its_line_and_lands_on_its_point(
         quadsitl_vehicle):
     v = quadsitl_vehicle(estimator="truth", seed=7, wind_m_s=(0.0, 5.0, 0.0))  # blows east
@@ -54,10 +48,22 @@ def test_mission_in_a_5_m_s_crosswind_stays_on_its_line_and_lands_on_its_point(
     t = v.truth()
     n, e, h = t["p_n_m"] - t["p_n_m"][0], t["p_e_m"] - t["p_e_m"][0], -t["p_d_m"]
     assert abs(np.median(t["wind_e_m_s"][h > 2.0]) - 5.0) < 0.01     # the wind was there
+    # the motors stopped on the ground: in this wind the land detector once took the
+    # hover for a touchdown and cut them 4 m up (tests/flight/test_land_in_wind.py)
+    u = sum(t[f"u{i}_cmd_V"] for i in range(1, 5))
+    k_off = np.flatnonzero((u == 0.0) & (t["t_s"] > 10.0))[0]
+    assert abs(h[k_off] - h[0]) < 0.05, f"motors off {h[k_off] - h[0]:.2f} m up"
     # on the legs: between 2 m from either end, at mission height (±0.5 m)
     on_leg = (n > 2.0) & (n < LEG_N_M - 2.0) & (np.abs(h - h[0] - ALT_M) < 0.5)
     # both 16 m stretches at 2 m/s, 50 Hz truth; half of it (the wind also moves the height)
     assert on_leg.sum() > 2 * 16 / 2.0 * 50 * 0.5
+    # the height holds through the far waypoint, where the mission doubles back and r turns
+    # on the spot (it once stepped its heading by 180°: the yaw loop saturated and the
+    # vehicle climbed 1.4 m); 0.3 m: the 0.1 m the resting CoM sits above the ground (the
+    # mission's heights are the ground's) plus the 0.2 m the legs are allowed across
+    away = np.flatnonzero(n > 2.0)
+    legs = slice(away[0], away[-1] + 1)
+    assert np.max(np.abs(h[legs] - h[0] - ALT_M)) < 0.3, np.max(np.abs(h[legs] - h[0] - ALT_M))
     cross_rms = float(np.sqrt(np.mean(e[on_leg] ** 2)))
     print(f"cross-track RMS {cross_rms:.3f} m, max {np.max(np.abs(e[on_leg])):.3f} m")
     assert cross_rms < 0.2
