@@ -6,12 +6,13 @@ stages before it held for a third of the trigger time, so all three take
 ``trigger_time_s`` (PX4's LNDMC_TRIG_TIME, 1 s) when the conditions hold::
 
     ground contact  descent commanded, and not moving down: |v_z| < z_vel_max (the
-                    EKF's v_z, baro and accelerometer, valid without GPS) or the ground
-                    already carries some weight (support > contact_support, below);
-                    |v_xy| < xy_vel_max when the horizontal velocity is valid (it is
-                    not, without GPS).  The support alternative is ours: without GPS
-                    the EKF's v_z needs about 1 s to see the stop (measured), the
-                    accelerometer sees it at once
+                    EKF's v_z, baro and accelerometer, valid without GPS) or, without
+                    GPS, the ground already carries some weight (support >
+                    contact_support, below); |v_xy| < xy_vel_max when the horizontal
+                    velocity is valid (it is not, without GPS).  The support
+                    alternative is ours: without GPS the EKF's v_z needs about 1 s to
+                    see the stop (measured), the accelerometer sees it at once.  With
+                    GPS it is not used: in turbulence the support swings in the air
     maybe landed    + low thrust: T / T_hover < low_thrust_ratio (0.85)
                     + the ground carries weight: support > min_support (0.15), where
                       support = −f_z / g − T / T_hover is the part of the specific
@@ -90,8 +91,13 @@ class LandDetector:
         self._t = t_s
         self.thrust_ratio = thrust_ratio
         self.support = (self._fz / G_M_S2 - thrust_ratio) if self._fz is not None else 0.0
-        contact = (descending and (abs(v_z_m_s) < p.z_vel_max_m_s
-                                   or self.support > p.contact_support)
+        # the support alternative only without GPS (no horizontal velocity), where the v_z
+        # is slow to see the stop: in turbulence the thrust per ΣΩ² swings with the gusts'
+        # airspeed, and a support above 0.15 for a second came in the air (a Land in W20 =
+        # 15.4 m/s turbulence cut the motors 9.2 m up); with GPS the v_z shows the stop
+        moving = abs(v_z_m_s) >= p.z_vel_max_m_s
+        contact = (descending and (not moving or (v_xy_m_s is None
+                                                  and self.support > p.contact_support))
                    and (v_xy_m_s is None or v_xy_m_s < p.xy_vel_max_m_s))
         maybe = (contact and self._fz is not None and thrust_ratio < p.low_thrust_ratio
                  and self.support > p.min_support and rate_rad_s < p.rot_max_rad_s)

@@ -64,6 +64,15 @@ GCS_ALLOWED = {
     "gcs_tools.scenarios.report": {
         "sitl.model": "the model's frames (E123 angles) for the scenario figures",
     },
+    "gcs_tools.scenarios.robustness": {
+        # the scenarios that are not the paper's fly on gcs_tools.inprocess; these are their
+        # inputs and the linear margin of the nominal gains on a mismatched plant
+        "sitl.plant": "the plant's default home, for the mission's waypoints",
+        "sitl.model": "the vehicle file's default path, the base of a mismatched copy",
+        "sitl.wind": "the Dryden σ and L the measured turbulence is checked against",
+        "autopilot.schedule": "the nominal gains and the true plant's hover linearization",
+        "autopilot.lqr": "a mode's augmented system (A_m, B_m), closed by the nominal K",
+    },
 }
 
 

@@ -2,12 +2,13 @@
 
     quadsitl scenario list
     quadsitl scenario NAME [-o DIR] [--estimator truth|ekf] [--variant V]
-    quadsitl scenario all -o DIR        # every scenario, then DIR/report.md
+    quadsitl scenario all -o DIR        # the paper's eight, then DIR/report.md
 
 Each writes its figures and ``metrics.json`` under ``DIR/NAME`` and prints the
 paper's claims with the paper's number, ours and whether it holds.  The exit
 status is 0 when every claim holds, 1 when one does not (it is reported, never
-tuned away), 2 for a user error.
+tuned away), 2 for a user error.  ``turbulence`` and ``mismatch`` are not the
+paper's (:mod:`.robustness`, our goals); ``all`` leaves them out (minutes of CPU).
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ DESCRIPTIONS = {
     "model-comparison": "§4.4 Fig. 14: extended vs no_gyro vs T ∝ Ω²",
     "gust-hover": "§4.5 Fig. 15: SDG 3.5 m/s X, 3 m/s Y, 5 s rise, in hover",
     "gust-trajectory": "§4.5 Fig. 16: the §4.3 profile against a 4 m/s gust",
+    "turbulence": "(not the paper's) hover, leg, Land in moderate Dryden turbulence, 5 m/s wind",
+    "mismatch": "(not the paper's) nominal design on plants with mass, inertia, K_V changed",
 }
 
 
@@ -35,8 +38,9 @@ def run_one(name: str, out: Path, estimator: str, variant: str | None,
     import shutil
 
     from .paper import SCENARIOS
+    from .robustness import SCENARIOS as NOT_THE_PAPERS
     out.mkdir(parents=True, exist_ok=True)
-    result = SCENARIOS[name](out, estimator=estimator, variant=variant)
+    result = {**SCENARIOS, **NOT_THE_PAPERS}[name](out, estimator=estimator, variant=variant)
     result.write(out)
     if drop_logs:                    # keep figures and metrics only (docs/)
         for run_dir in out.glob("run*"):
@@ -52,7 +56,8 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         for name, text in DESCRIPTIONS.items():
             print(f"{name:20s} {text}")
         return 0
-    names = list(DESCRIPTIONS) if args.name == "all" else [args.name]
+    from .paper import SCENARIOS
+    names = list(SCENARIOS) if args.name == "all" else [args.name]
     if args.name not in DESCRIPTIONS and args.name != "all":
         raise UserError(f"unknown scenario {args.name!r}; `quadsitl scenario list` names them")
     out = Path(args.output)
@@ -81,8 +86,8 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 def register(sub) -> None:
     p = sub.add_parser("scenario", help="reproduce the paper's experiments",
                        description="Fly the paper's experiments on the full SITL and check "
-                                   "its claims. NAME is one of: list, all, "
-                                   + ", ".join(DESCRIPTIONS) + ".")
+                                   "its claims. NAME is one of: list, all (the paper's "
+                                   "eight), " + ", ".join(DESCRIPTIONS) + ".")
     p.add_argument("name", metavar="NAME")
     p.add_argument("-o", "--output", default="scenarios", metavar="DIR")
     p.add_argument("--estimator", choices=("truth", "ekf"), default="truth",

@@ -25,6 +25,10 @@ from gcs_tools.vehicle import Target, run_command
 
 WIND_M_S = 5.0
 TAKEOFF_M = 5.0
+# MIL-F-8785C's moderate low-altitude turbulence: W20 = 30 kn. In it the thrust per ΣΩ²
+# swings with the gusts, and the detector's support test without a stopped v_z cut the
+# motors 9.2 m up (the turbulence scenario); the detector now wants the stop with GPS
+MODERATE_W20_M_S = 15.4
 
 
 def _param(link, loop, name: str, value: float) -> None:
@@ -36,11 +40,13 @@ def _param(link, loop, name: str, value: float) -> None:
     assert echo and echo[-1].param_value == value, echo
 
 
-@pytest.mark.parametrize("pos_int", [0, 1], ids=["paper design", "position integral"])
-def test_land_in_a_5_m_s_wind_stops_the_motors_on_the_ground(tmp_path, pos_int):
+@pytest.mark.parametrize("pos_int, w20", [(0, 0.0), (1, 0.0), (1, MODERATE_W20_M_S)],
+                         ids=["paper design", "position integral", "moderate turbulence"])
+def test_land_in_a_5_m_s_wind_stops_the_motors_on_the_ground(tmp_path, pos_int, w20):
     with InProcessLoop.build(seed=3, estimator="truth", takeoff_alt_m=TAKEOFF_M,
                              run_dir=tmp_path) as loop:
         loop.plant.wind.set_steady(WIND_M_S, 270.0)          # from the west: blows east
+        loop.plant.wind.set_turbulence(w20)                  # Dryden; 0: none
         link = loop.ground()
         hb = link.wait_vehicle(1, 30.0)
         target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
@@ -54,7 +60,10 @@ def test_land_in_a_5_m_s_wind_stops_the_motors_on_the_ground(tmp_path, pos_int):
             link.recv()
         assert not loop.ap.flight.armed, "not landed and disarmed within 40 s"
     t = np.load(tmp_path / "truth.npy")
-    assert abs(np.median(t["wind_e_m_s"][t["t_s"] > 10]) - WIND_M_S) < 0.01
+    if not w20:
+        assert abs(np.median(t["wind_e_m_s"][t["t_s"] > 10]) - WIND_M_S) < 0.01
+    else:   # the gusts were there: σ_u is 2.9 m/s at 5 m (docs/model.md §9), ≫ 1 m/s
+        assert np.std(t["wind_e_m_s"][t["t_s"] > 10]) > 1.0
     u = sum(t[f"u{i}_cmd_V"] for i in range(1, 5))
     off = np.flatnonzero((u == 0.0) & (t["t_s"] > 20.0))
     k = off[0]
@@ -64,8 +73,11 @@ def test_land_in_a_5_m_s_wind_stops_the_motors_on_the_ground(tmp_path, pos_int):
           f"{support:.2f} N, fastest descent {t['v_d_m_s'].max():.2f} m/s")
     # on the gear (the resting point ± the gear's compression), carrying weight
     assert abs(height) < 0.05 and support > 0.0
-    # the descent never ran away: MPC_Z_VEL_MAX_DN is 1 m/s (5 % for the step response)
-    assert t["v_d_m_s"].max() < 1.05
+    # the descent never ran away: MPC_Z_VEL_MAX_DN is 1 m/s (5 % for the step response);
+    # in turbulence the vertical gusts (σ_w 1.5 m/s) move it more, and the test is the
+    # height at which the motors stopped
+    if not w20:
+        assert t["v_d_m_s"].max() < 1.05
 
 
 def test_the_thrust_reference_learns_omega_squared_per_g_and_ignores_the_ground():
