@@ -63,6 +63,9 @@ class Setpoint:
     # to make up in the collective)
     thrust_ff_m_s2: float = 0.0
     integrate: bool = True              # False: integrators held at zero (QS_OP_ZINT = 0)
+    # True: a command beyond [0, V_bus] keeps its attitude part (QS_MIX_PRIO = 1, see
+    # desaturate); False: each motor clipped on its own, the paper's law
+    attitude_priority: bool = False
 
 
 class LqrController:
@@ -151,6 +154,8 @@ class LqrController:
         u_raw = u0 - gains.K @ (x - x0)
         u = np.minimum(np.maximum(u_raw, 0.0), v_bus)
         self.saturated = not np.array_equal(u, u_raw)
+        if self.saturated and sp.attitude_priority:
+            u = desaturate(u_raw, v_bus)
         if ni and not sp.integrate:
             self.integrators = np.zeros(ni)
         elif ni and not self.saturated:
@@ -189,6 +194,39 @@ class LqrController:
         target = gains.u0 - K_p @ (xp - gains.x0[:n]) - self.u_last
         xi, *_ = np.linalg.lstsq(K_i, target, rcond=None)
         return np.clip(xi, -self.integrator_limit, self.integrator_limit)
+
+
+# the yaw pattern of the four motors (rotors 1 and 3 spin one way, 2 and 4 the other)
+_YAW = np.array([1.0, -1.0, 1.0, -1.0])
+
+
+def desaturate(u_raw: np.ndarray, v_bus: float) -> np.ndarray:
+    """Motor voltages within [0, V_bus] that keep the attitude part of ``u_raw``.
+
+    Clipping each motor on its own (the paper's law) throws the differential part away
+    exactly when it is needed: in the catch after a sensor gap every motor asked for
+    more than V_bus, all four sat at V_bus, the vehicle had no attitude control left and
+    tumbled.  Here the command is split into its collective (the mean), its yaw part
+    (on :data:`_YAW`) and the rest (roll and pitch).  The collective gives way first;
+    if the differential alone spans more than V_bus, the yaw part is shrunk, and then,
+    if still needed, roll and pitch are scaled together (PX4's mixer makes the same
+    choices).  A command within [0, V_bus] is returned unchanged.
+    """
+    mean = float(np.mean(u_raw))
+    d = u_raw - mean
+    d_yaw = _YAW * (float(d @ _YAW) / 4.0)
+    d_rp = d - d_yaw
+    if np.ptp(d) > v_bus:
+        if np.ptp(d_rp) >= v_bus:
+            d = d_rp * (v_bus / np.ptp(d_rp))
+        else:
+            lo, hi = 0.0, 1.0                  # the largest yaw fraction that fits
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if np.ptp(d_rp + mid * d_yaw) <= v_bus else (lo, mid)
+            d = d_rp + lo * d_yaw
+    collective = min(max(mean, -float(np.min(d))), v_bus - float(np.max(d)))
+    return np.minimum(np.maximum(collective + d, 0.0), v_bus)
 
 
 def _across(errs: np.ndarray, v_ref_ned: np.ndarray, psi: float) -> np.ndarray:

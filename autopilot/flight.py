@@ -365,7 +365,9 @@ class FlightLogic:
         return sp
 
     def _finish(self, sp: Setpoint, dt: float) -> None:
-        """Working point on the grid and slewed; ω_{r/i} from successive headings of r."""
+        """Working point on the grid and slewed; ω_{r/i} from successive headings of r;
+        the mixer's priority (QS_MIX_PRIO)."""
+        sp.attitude_priority = self.param("QS_MIX_PRIO") >= 0.5
         V = min(max(sp.speed_m_s, V_GRID[0]), V_GRID[1])
         Vz = min(max(sp.climb_m_s, VZ_GRID[0]), VZ_GRID[1])
         if self._wp is not None and dt > 0 and sp.mode == self._wp_mode:

@@ -84,6 +84,10 @@ FLIGHT_PARAMS = (
                 "held (Hold, Position with the sticks centred, the end of a leg, a loiter, "
                 "the final descent): 1 holds the spot in a steady wind; 0 is the paper's "
                 "hover design (a steady wind leaves an offset), as `quadsitl scenario` flies"),
+    FlightParam("QS_MIX_PRIO", 1, 0, 1, "-", "motor commands beyond 0..V_bus: 1 keeps "
+                "the attitude part (the collective gives way first, then yaw), so a vehicle "
+                "caught from a fall keeps its attitude control; 0 clips each motor, the "
+                "paper's law, as `quadsitl scenario` flies", integer=True),
     FlightParam("MPC_MAN_Y_MAX", 90.0, 5.0, 360.0, "deg/s", "yaw rate at full yaw stick "
                 "(PX4 150)"),
     FlightParam("MAN_DEADZONE", 0.02, 0.0, 0.3, "-", "cyclic stick deadzone (fraction of "

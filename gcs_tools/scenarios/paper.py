@@ -28,7 +28,7 @@ EXTENSION = "extension, not the paper's: position integral (QS_POS_INT = 1)"
 def _session(run_dir, *, pos_int: bool = False, **kw) -> Session:
     """A scenario's vehicle, flying the paper's design unless ``pos_int`` asks for the
     position integral of the hold mode (``QS_POS_INT``, on by default for users)."""
-    return Session(run_dir, params={"QS_POS_INT": int(pos_int)}, **kw)
+    return Session(run_dir, params={"QS_POS_INT": int(pos_int), "QS_MIX_PRIO": 0}, **kw)
 MANUAL_PERIOD_S = 0.02          # MANUAL_CONTROL every 20 ms of wall time
 
 

@@ -307,7 +307,7 @@ def _landed_claim(r: Result, label: str, m: dict) -> None:
     r.claim(f"{label}: Land stops the motors on the ground", NOT_PAPER,
             f"motors stopped {m['height_at_motors_off_m']:.2f} m up, touched down at "
             f"{m['touchdown_speed_m_s']:.2f} m/s, {m['touchdown_distance_m']:.2f} m from the "
-            f"spot (goal: below 0.3 m, slower than 1 m/s)",
+            f"spot (goal: motors off below 0.3 m up, touchdown slower than 1 m/s)",
             m["height_at_motors_off_m"] < 0.3 and m["touchdown_speed_m_s"] < 1.0)
 
 

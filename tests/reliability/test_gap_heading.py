@@ -23,7 +23,6 @@ the end the hold is back within 1.5 m of where it hovered: the GPS's slow error 
 from __future__ import annotations
 
 import math
-import os
 
 import pytest
 from pymavlink.dialects.v20 import all as mavlink
@@ -83,27 +82,22 @@ def test_a_gap_that_tumbles_the_vehicle_does_not_fly_it_away(schedule):
     assert math.hypot(end[X_V], end[X_V + 1]) < 0.3, figures   # and holding again
 
 
-@pytest.mark.skipif(os.environ.get("QUADSITL_KNOWN_DEFECTS") != "1",
-                    reason="known defect (see the xfail); QUADSITL_KNOWN_DEFECTS=1 runs it")
-@pytest.mark.xfail(strict=True, reason="known defect, measured: the catch from a 6.5 m/s fall "
-                   "flips the vehicle and it flies 70 m away (see the docstring)")
 def test_a_three_second_gap_on_the_ekf_falls_is_caught_and_holds_again(schedule):
     """The issue's longest gap, on the EKF (the lockstep UDP cases fly it on the truth):
     3 s without frames in a 60 m hover, the motors held 0.5 s and then off, so the vehicle
-    falls freely for 2.5 s (about 30 m).  It must be caught in the air and hold again.
+    falls for 2.5 s, at up to the 6.5 m/s its windmilling rotors allow (about 12 m).  It
+    must be caught in the air and hold again.
 
-    Bounds: caught above 10 m (the free fall is 0.5·g·2.5² ≈ 31 m, plus the catch); at the
-    end within 1.5 m of the hover point horizontally and still (|v| < 0.3 m/s), as in the
-    1 s case above.
+    Bounds: it fell more than 8 m (2.5 s at half that speed: the catch was really tested);
+    caught above 10 m; at the end within 1.5 m of the hover point horizontally and still
+    (|v| < 0.3 m/s), as in the 1 s case above.
 
-    **Not met (a known defect, deterministic):** seed 28, settled at 60 m.  The frames
-    resume with the vehicle falling at 6.5 m/s; the catch pitches it 60-88° and rolls it
-    through ±180° twice, the estimate lags the tumble (its east velocity +7 m/s against a
-    true -5 m/s), and it ends 70 m away, caught at 12.8 m, drifting at 3-4 m/s.  The same
-    gap flown during the climb (at 40 and 41.3 s, seeds 0, 1 and 28) was caught every
-    time, 25-28 m up, ending 0.1-0.7 m from the spot.  What it needs: a catch that levels
-    the vehicle before it arrests the descent (the attitude first, with limited thrust
-    and tilt), so the estimate is not asked to follow a tumble."""
+    This was a known defect until the mixer kept the attitude part of a saturated command
+    (``QS_MIX_PRIO``, autopilot.control.desaturate): the catch asked every motor for more
+    than V_bus, all four were clipped to it, no differential was left, and the vehicle
+    tumbled through ±180° twice and ended 38-70 m away, once 0.1 m above the ground.  Now
+    (seed 28, settled at 60 m): caught at 45.4 m, back at the point 0.13 m off, 2.6 m the
+    largest departure."""
     with InProcessLoop.build(estimator="ekf", takeoff_alt_m=60.0, schedule=schedule,
                              seed=28) as loop:
         t = 30.0
@@ -117,7 +111,7 @@ def test_a_three_second_gap_on_the_ekf_falls_is_caught_and_holds_again(schedule)
     back = math.hypot(end[X_P] - hover[0], end[X_P + 1] - hover[1])
     figures = (f"fell to {-lowest:.1f} m from {-hover[2]:.1f} m; departed {worst:.2f} m at "
                f"most, {back:.2f} m from the hover at the end")
-    assert hover[2] - lowest < -20.0, figures              # it really fell
+    assert hover[2] - lowest < -8.0, figures               # it really fell
     assert lowest < -10.0, figures                         # caught well above the ground
     assert back < 1.5, figures
     assert math.hypot(end[X_V], end[X_V + 1]) < 0.3 and abs(end[X_V + 2]) < 0.3, figures

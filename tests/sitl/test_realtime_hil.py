@@ -13,7 +13,7 @@
    delays one control step by 4 ms.  Measured in this window (the end of the catch):
    0.14 m without loss and 0.13 m with it.  So the margin is there to catch a loop that
    loses its estimate or its peer, not to measure the controller.
-2. **A 1 s sensor gap in real time** (``SIM_DROP_FOR`` through the plant's control port):
+2. **A 1 s and a 3 s sensor gap in real time** (``SIM_DROP_FOR`` through the plant's control port):
    the lockstep cases are ``tests/reliability/test_sensor_gap.py``; here the plant runs on
    on the wall clock while nothing reaches the autopilot.  The motors hold the last
    command for the actuator time-out (0.5 s) and then stop, so the vehicle falls; the
@@ -29,6 +29,7 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from gcs_tools.testing import InstanceLease
 from harness import (REPO, LossyProxy, PlantProcess, SimClient, airborne_args, free_udp_port,
@@ -118,18 +119,20 @@ def test_ten_percent_hil_loss_in_real_time_hovers_within_half_a_metre(tmp_path):
     print(figures)
 
 
-GAP_S, ACTUATOR_TIMEOUT_S = 1.0, 0.5
+ACTUATOR_TIMEOUT_S = 0.5
 
 
-def test_a_one_second_sensor_gap_in_real_time_is_caught_and_flown_safely(tmp_path):
-    with _RealTimePair(tmp_path, 0.0, RUN_S) as pair:
+@pytest.mark.parametrize("gap_s", [1.0, 3.0])
+def test_a_sensor_gap_in_real_time_is_caught_and_flown_safely(tmp_path, gap_s):
+    # the gap at 5 s, then 6 s to be back in a hover, and a second to spare
+    with _RealTimePair(tmp_path, 0.0, 5.0 + gap_s + 7.0) as pair:
         client = SimClient(pair.plant.control_port, target_system=1 + pair.lease.instance)
         try:
             # once the catch is over (as in the loss test), the gap
             deadline = time.monotonic() + 20.0
             while time.monotonic() < deadline and client.param_get("SIM_TIME") < 5.0:
                 time.sleep(0.05)
-            client.param_set("SIM_DROP_FOR", GAP_S)
+            client.param_set("SIM_DROP_FOR", gap_s)
         finally:
             client.close()
         truth = pair.run()
@@ -141,8 +144,8 @@ def test_a_one_second_sensor_gap_in_real_time_is_caught_and_flown_safely(tmp_pat
     off = off[t[off] > t[_first_command(truth)]]
     assert off.size, "the motors never stopped: no gap?"
     t_off0, t_off1 = t[off[0]], t[off[-1]]
-    # 0.5 s of motors off in the 1 s gap, less one truth row (20 ms) at each end
-    assert GAP_S - ACTUATOR_TIMEOUT_S - 0.06 < t_off1 - t_off0 < GAP_S - ACTUATOR_TIMEOUT_S + 0.02
+    # the motors off for the gap less the 0.5 s time-out, less one truth row (20 ms) at each end
+    assert gap_s - ACTUATOR_TIMEOUT_S - 0.06 < t_off1 - t_off0 < gap_s - ACTUATOR_TIMEOUT_S + 0.02
     assert "no sensor frames for" in log and "holding" in log, log[-2000:]
     on_ground = truth["f_ground_d_N"] < 0.0
     assert not np.any(on_ground & (t > t_off0) & (np.abs(truth["v_d_m_s"]) > 1.0))
