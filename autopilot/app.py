@@ -74,6 +74,19 @@ class AutopilotConfig:
     # VM); real-time frames, 4 ms apart, never engage it; 0: always block
     spin_s: float = 0.0
 
+    def __post_init__(self) -> None:
+        if self.start_airborne and self.estimator == "ekf":
+            raise ValueError(AIRBORNE_EKF)
+
+
+# Why an airborne start needs the truth estimator.  The EKF aligns at rest: its attitude
+# from a still window of the accelerometer and magnetometer, its height from where it
+# aligned.  A vehicle that starts in the air has no such window before it must be flown:
+# it fell 10 m to the ground while the filter waited (and its height origin was 10 m up).
+AIRBORNE_EKF = ("an airborne start (--start-airborne, or an initial state in the air) needs "
+                "the truth estimator (--estimator truth): the EKF aligns at rest on the "
+                "ground, and a vehicle started in the air falls while it waits")
+
 
 class TruthSource:
     """The plant's full-precision truth (ODOMETRY each frame), as the paper assumes."""

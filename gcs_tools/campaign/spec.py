@@ -8,9 +8,8 @@ A spec is a YAML file (``examples/campaigns/gust_hover_mc.yaml``)::
       runs: 200
     flight:
       base: gust-hover            # the paper's §4.5 hover in a held gust, in process
-      estimator: truth            # truth | ekf (ekf: the airborne start is not flyable
-                                  # yet: the EKF resets its position at start and the
-                                  # vehicle falls, which the row says: crashed)
+      estimator: truth            # the base flight starts in the air, which needs the
+                                  # truth estimator (the EKF aligns at rest on the ground)
       duration_s: 17.0            # the gust starts at gust_start_s, 15 s before the end
       gust_start_s: 2.0
       gust_speed_m_s: 4.61        # the paper's 3.5 m/s north and 3 m/s east ...
@@ -241,6 +240,9 @@ def spec_from_mapping(data, source: str = "<spec>") -> CampaignSpec:
     flight = dict(DEFAULT_FLIGHT, **f_in)
     _choice(flight["base"], source, "flight.base", BASES)
     _choice(flight["estimator"], source, "flight.estimator", ESTIMATORS)
+    if flight["estimator"] == "ekf":
+        raise SpecError(source, "flight.estimator", "ekf: the base flight starts in the air, "
+                        "which needs truth (the EKF aligns at rest on the ground)")
     _choice(flight["design"], source, "flight.design", DESIGNS)
     flight["duration_s"] = _number(flight["duration_s"], source, "flight.duration_s", 0.1, 3600.0)
     flight["gust_start_s"] = _number(flight["gust_start_s"], source, "flight.gust_start_s",
