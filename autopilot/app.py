@@ -22,6 +22,18 @@ commander announces it and holds, or descends without position feedback when
 the estimate is not good (:meth:`autopilot.commander.Commander.sensor_gap`).
 For :data:`GAP_RECOVERY_S` of simulated time afterwards SYS_STATUS reports the
 AHRS and the controls as unhealthy.
+
+An airborne start on the EKF: the EKF aligns at rest, and its height is measured
+from where it aligned, so a vehicle started in the air cannot wait for it (it
+fell 10 m to the ground while the filter converged).  Until the EKF is ready the
+controller flies on the plant's truth (ODOMETRY, which every frame carries); a
+steady hover is still enough for the EKF's alignment (the accelerometer reads
+the specific force of rest).  When it is ready, the EKF's origin moves to the
+plant's home (from HIL_STATE_QUATERNION and the truth's position), so both
+frames are one and the hand-over is not a reset, and the controller flies on the
+EKF from then on.  The hand-over moves the vehicle by the EKF's error at that
+moment (GPS-limited: 0.9 m in height, 0.3 m across, seed 7).  On the ground
+nothing of this applies: the EKF converges before arming.
 """
 
 from __future__ import annotations
@@ -64,7 +76,8 @@ class AutopilotConfig:
     plant_host: str = "127.0.0.1"
     plant_port: int = PLANT_PORT
     estimator: str = "ekf"            # "ekf" on the sensors, or "truth" (the paper's assumption)
-    start_airborne: bool = False      # armed at start, holding where it finds itself
+    start_airborne: bool = False      # armed at start, holding where it finds itself (on
+    # the EKF: flown on the plant's truth until the EKF has aligned in the hover)
     auto_takeoff_alt_m: float | None = None   # arm and take off when ready (no GCS needed)
     hold_heading_deg: float | None = None     # airborne start: heading to hold (None: current)
     run_dir: Path | None = None               # control log (and the MAVLink face's tlog)
@@ -73,19 +86,6 @@ class AutopilotConfig:
     # frames come back within it (lockstep: a blocked process wakes 50-100 µs late on a
     # VM); real-time frames, 4 ms apart, never engage it; 0: always block
     spin_s: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.start_airborne and self.estimator == "ekf":
-            raise ValueError(AIRBORNE_EKF)
-
-
-# Why an airborne start needs the truth estimator.  The EKF aligns at rest: its attitude
-# from a still window of the accelerometer and magnetometer, its height from where it
-# aligned.  A vehicle that starts in the air has no such window before it must be flown:
-# it fell 10 m to the ground while the filter waited (and its height origin was 10 m up).
-AIRBORNE_EKF = ("an airborne start (--start-airborne, or an initial state in the air) needs "
-                "the truth estimator (--estimator truth): the EKF aligns at rest on the "
-                "ground, and a vehicle started in the air falls while it waits")
 
 
 class TruthSource:
@@ -204,6 +204,9 @@ class Autopilot:
         self.frame_hooks = []             # callables(autopilot) run after each control step
         self.notices: list[str] = []      # start-up problems the user must see (launchers)
         self._truth_home = None
+        # an airborne start on the EKF flies on the plant's truth until the EKF has aligned
+        # in the hover, then moves the EKF's origin to the plant's home and hands over
+        self.bridging = cfg.start_airborne and cfg.estimator == "ekf"
         self._started = False
         # GPS receiver and battery as the plant reports them (failsafes, pre-arm checks)
         self.gps_fix_type: int | None = None      # last HIL_GPS fix_type
@@ -413,6 +416,14 @@ class Autopilot:
 
     def current_state(self, t_s: float) -> VehicleState | None:
         src = self.source
+        if self.bridging:
+            if not (src.ready() and self._truth_home is not None):
+                src = self.truth
+            else:
+                src.est.set_home(*self._truth_home)
+                self.bridging = False
+                log.info("airborne start: the EKF aligned in the hover; flying on it from "
+                         "t=%.3f s", t_s)
         if isinstance(src, TruthSource):
             if not src.ready():
                 return None
@@ -447,7 +458,8 @@ class Autopilot:
     def startup_actions(self, state: VehicleState) -> None:
         """Start-up actions that wait for a valid estimate (airborne start, auto takeoff)."""
         cfg = self.cfg
-        if self._started or self.flight.phase is not Phase.DISARMED or not self.source.ready():
+        ready = self.truth.ready() if self.bridging else self.source.ready()
+        if self._started or self.flight.phase is not Phase.DISARMED or not ready:
             return
         self._started = True
         if cfg.start_airborne:

@@ -103,10 +103,7 @@ def build_autopilot(args: argparse.Namespace):
 
     from .app import Autopilot, AutopilotConfig
     from .schedule import design_schedule
-    from .app import AIRBORNE_EKF
     spin_s = _spin_s(args.spin_us, 1000.0)              # a bad value fails before the design
-    if args.start_airborne and args.estimator == "ekf":
-        raise AutopilotUserError(AIRBORNE_EKF)
     schedule = design_schedule(args.design_vehicle, variant=args.design_variant)
     cfg = AutopilotConfig(instance=args.instance, plant_port=args.plant_port,
                           estimator=args.estimator, start_airborne=args.start_airborne,

@@ -249,11 +249,6 @@ def _cmd_up(args: argparse.Namespace) -> int:
         raise UserError(f"--instances {args.instances}: at least one vehicle")
     if args.spin_us is not None and not 0 <= args.spin_us <= 1e6:
         raise UserError(f"--spin-us must be 0 to 1e6 microseconds, got {args.spin_us!r}")
-    if args.initial_state and args.estimator == "ekf":
-        # the autopilot starts airborne with any initial state (--start-airborne below)
-        raise UserError(f"--initial-state {args.initial_state} starts the vehicle in the air, "
-                        "which needs --estimator truth: the EKF aligns at rest on the ground, "
-                        "and a vehicle started in the air falls while it waits")
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
         else os.cpu_count() or 1
     args.spin_us = spin_window_us(args.lockstep, args.spin_us, args.instances, cpus)

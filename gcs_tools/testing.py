@@ -355,9 +355,6 @@ class SitlVehicle:
                  lock_dir=None):
         if estimator not in ("ekf", "truth"):
             raise ValueError(f"estimator {estimator!r}: 'ekf' or 'truth'")
-        if initial_state is not None and estimator == "ekf":
-            raise ValueError("initial_state starts the vehicle in the air, which needs "
-                             "estimator='truth' (the EKF aligns at rest on the ground)")
         self.run_dir = Path(run_dir)
         self.seed, self.estimator = seed, estimator
         self._wind = wind_m_s

@@ -8,8 +8,8 @@ A spec is a YAML file (``examples/campaigns/gust_hover_mc.yaml``)::
       runs: 200
     flight:
       base: gust-hover            # the paper's §4.5 hover in a held gust, in process
-      estimator: truth            # the base flight starts in the air, which needs the
-                                  # truth estimator (the EKF aligns at rest on the ground)
+      estimator: truth            # truth | ekf (ekf: flown on the plant's truth until
+                                  # the EKF has aligned in the hover, about 8 s)
       duration_s: 17.0            # the gust starts at gust_start_s, 15 s before the end
       gust_start_s: 2.0
       gust_speed_m_s: 4.61        # the paper's 3.5 m/s north and 3 m/s east ...
@@ -240,9 +240,6 @@ def spec_from_mapping(data, source: str = "<spec>") -> CampaignSpec:
     flight = dict(DEFAULT_FLIGHT, **f_in)
     _choice(flight["base"], source, "flight.base", BASES)
     _choice(flight["estimator"], source, "flight.estimator", ESTIMATORS)
-    if flight["estimator"] == "ekf":
-        raise SpecError(source, "flight.estimator", "ekf: the base flight starts in the air, "
-                        "which needs truth (the EKF aligns at rest on the ground)")
     _choice(flight["design"], source, "flight.design", DESIGNS)
     flight["duration_s"] = _number(flight["duration_s"], source, "flight.duration_s", 0.1, 3600.0)
     flight["gust_start_s"] = _number(flight["gust_start_s"], source, "flight.gust_start_s",

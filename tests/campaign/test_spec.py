@@ -56,7 +56,6 @@ MALFORMED = [
     ("campaign/seed", _DELETE, "campaign.seed"),
     ("flight/base", "barrel-roll", "flight.base"),
     ("flight/estimator", "oracle", "flight.estimator"),
-    ("flight/estimator", "ekf", "flight.estimator"),      # the airborne start needs truth
     ("flight/duration_s", -1.0, "flight.duration_s"),
     ("flight/position_integral", "no", "flight.position_integral"),
     ("flight/gust_speed", 3.0, "flight.gust_speed"),
