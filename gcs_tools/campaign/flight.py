@@ -102,6 +102,15 @@ def _gust_params(flight: dict) -> dict:
             "SIM_GUST_START": flight["gust_start_s"]}
 
 
+def _wind_params(flight: dict) -> dict:
+    """SIM_WIND_* for the steady wind and the turbulence; none when both are off, so a
+    flight without them sets exactly what it set before they existed."""
+    if not (flight["wind_speed_m_s"] or flight["turbulence_w20_m_s"]):
+        return {}
+    return {"SIM_WIND_SPD": flight["wind_speed_m_s"], "SIM_WIND_DIR": flight["wind_from_deg"],
+            "SIM_WIND_TURB": flight["turbulence_w20_m_s"]}
+
+
 def _set_param(link, system: int, name: str, value: float, component: int) -> float:
     """PARAM_SET and its echo on the ground link (the face's clock, the simulation held)."""
     msg = link.mav.param_set_encode(system, component, name.encode(), float(value),
@@ -140,7 +149,7 @@ def fly(spec: CampaignSpec, values: dict, seed: int, run_dir: Path) -> np.ndarra
         hb = link.wait_vehicle(1, 30.0)
         if hb is None:
             raise RuntimeError("no heartbeat from the autopilot on the ground link")
-        for name, value in _gust_params(flight).items():
+        for name, value in {**_wind_params(flight), **_gust_params(flight)}.items():
             got = _set_param(link, hb.get_srcSystem(), name, value, PLANT_COMPONENT)
             if not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-6):
                 raise RuntimeError(f"{name} = {value} refused (kept {got})")
@@ -150,8 +159,12 @@ def fly(spec: CampaignSpec, values: dict, seed: int, run_dir: Path) -> np.ndarra
     return np.load(run_dir / "truth.npy")
 
 
-def metrics(log_: np.ndarray) -> dict:
-    """The run's metrics from its truth log (names and meanings: spec.METRICS)."""
+SETTLED_M = 0.05                 # settling_time_s: within this of the final offset
+
+
+def metrics(log_: np.ndarray, settle_from_s: float = 0.0) -> dict:
+    """The run's metrics from its truth log (names and meanings: spec.METRICS);
+    ``settle_from_s`` is when the gust reached its full strength."""
     p = np.stack([log_["p_n_m"], log_["p_e_m"], log_["p_d_m"]], axis=1)
     err = p - SPOT_NED_M
     horiz = np.hypot(err[:, 0], err[:, 1])
@@ -162,6 +175,10 @@ def metrics(log_: np.ndarray) -> dict:
     finite = bool(np.all(np.isfinite(p)))
     t = log_["t_s"]
     energy = float(np.sum(0.5 * (log_["p_bat_W"][1:] + log_["p_bat_W"][:-1]) * np.diff(t)))
+    # the offset's settling: the last time after settle_from_s that it was farther than
+    # SETTLED_M from its final value (0: it never was)
+    out = np.flatnonzero((t >= settle_from_s) & (np.abs(horiz - horiz[-1]) > SETTLED_M))
+    settling = float(t[out[-1]] - settle_from_s) if len(out) else 0.0
     return {
         "max_position_error_m": float(np.max(np.linalg.norm(err, axis=1))),
         "max_horizontal_m": float(np.max(horiz)), "max_abs_dz_m": float(np.max(dz)),
@@ -171,6 +188,7 @@ def metrics(log_: np.ndarray) -> dict:
         "crashed": bool(len(contact) > 0 or not finite),
         "touchdown_n_m": float(p[contact[0], 0]) if len(contact) else math.nan,
         "touchdown_e_m": float(p[contact[0], 1]) if len(contact) else math.nan,
+        "settling_time_s": settling,
     }
 
 
@@ -195,7 +213,8 @@ def run_one(raw_spec: dict, index: int, keep_dir: str | None = None) -> dict:
             with tempfile.TemporaryDirectory(prefix="quadsitl-run-") as tmp:
                 truth = fly(spec, values, seed, Path(tmp))
         row["truth_sha256"] = hashlib.sha256(truth.tobytes()).hexdigest()
-        m = metrics(truth)
+        gust = {**spec.flight, **values}
+        m = metrics(truth, settle_from_s=gust["gust_start_s"] + gust["gust_rise_s"])
         row.update(m)
         row["passed"] = spec.passed(m)
     except Exception as exc:                   # noqa: BLE001 - a failed run is a row, not a stop

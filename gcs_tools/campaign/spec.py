@@ -15,6 +15,9 @@ A spec is a YAML file (``examples/campaigns/gust_hover_mc.yaml``)::
       gust_speed_m_s: 4.61        # the paper's 3.5 m/s north and 3 m/s east ...
       gust_toward_deg: 40.6       # ... blowing toward 40.6° (from 220.6°)
       gust_rise_s: 5.0
+      wind_speed_m_s: 0.0         # a steady wind under the gust, from wind_from_deg ...
+      wind_from_deg: 0.0
+      turbulence_w20_m_s: 0.0     # ... and Dryden turbulence (W20; MIL-F-8785C moderate: 15.4)
       position_integral: false    # QS_POS_INT: false flies the paper's design
       design: nominal             # nominal: the controller designed on the base vehicle,
                                   # flown against the dispersed plant; dispersed: redesigned
@@ -56,7 +59,8 @@ BASES = ("gust-hover",)
 ESTIMATORS = ("truth", "ekf")
 DESIGNS = ("nominal", "dispersed")
 # the flight's numeric keys a dispersion may draw
-FLIGHT_NUMBERS = ("gust_speed_m_s", "gust_toward_deg", "gust_rise_s", "gust_start_s")
+FLIGHT_NUMBERS = ("gust_speed_m_s", "gust_toward_deg", "gust_rise_s", "gust_start_s",
+                  "wind_speed_m_s", "wind_from_deg", "turbulence_w20_m_s")
 # every metric a run records (gcs_tools.campaign.flight.metrics), with its unit
 METRICS = {
     "max_position_error_m": "largest distance from the hold spot (3-D)",
@@ -69,6 +73,8 @@ METRICS = {
     "crashed": "ground contact or a non-finite state",
     "touchdown_n_m": "north of the first ground contact (NaN: none)",
     "touchdown_e_m": "east of the first ground contact (NaN: none)",
+    "settling_time_s": "from the gust's full strength until the horizontal offset stays "
+                       "within 5 cm of its value at the end (0: it never left it)",
 }
 BOOLEAN_METRICS = ("crashed",)
 DEFAULT_FLIGHT = {
@@ -78,6 +84,9 @@ DEFAULT_FLIGHT = {
     "gust_toward_deg": math.degrees(math.atan2(3.0, 3.5)),
     "gust_rise_s": 5.0, "position_integral": False, "design": "nominal",
     "sensor_seed": "per_run", "vehicle": None,
+    # a steady wind (where it comes from, as SIM_WIND_DIR) and Dryden turbulence (W20, the
+    # wind 20 ft up, as SIM_WIND_TURB) under the gust; 0: none
+    "wind_speed_m_s": 0.0, "wind_from_deg": 0.0, "turbulence_w20_m_s": 0.0,
 }
 
 
@@ -250,6 +259,13 @@ def spec_from_mapping(data, source: str = "<spec>") -> CampaignSpec:
                                         "flight.gust_toward_deg", -360.0, 720.0)
     flight["gust_rise_s"] = _number(flight["gust_rise_s"], source, "flight.gust_rise_s",
                                     0.01, 600.0)
+    # the ranges of the plant's SIM_WIND_* parameters
+    flight["wind_speed_m_s"] = _number(flight["wind_speed_m_s"], source,
+                                       "flight.wind_speed_m_s", 0.0, 50.0)
+    flight["wind_from_deg"] = _number(flight["wind_from_deg"], source, "flight.wind_from_deg",
+                                      -360.0, 360.0)
+    flight["turbulence_w20_m_s"] = _number(flight["turbulence_w20_m_s"], source,
+                                           "flight.turbulence_w20_m_s", 0.0, 30.0)
     if not isinstance(flight["position_integral"], bool):
         raise SpecError(source, "flight.position_integral", "must be true or false")
     if flight["sensor_seed"] != "per_run":

@@ -147,3 +147,34 @@ def test_the_base_flight_is_the_papers_gust_hover():
     assert posint["final_horizontal_m"] < 0.05 and posint["final_abs_dz_m"] < 0.05
     assert posint["max_horizontal_m"] < paper["max_horizontal_m"]
     assert not paper["crashed"] and not posint["crashed"]
+
+
+def test_a_steady_wind_and_turbulence_under_the_gust_and_the_settling_time():
+    """The flight's wind keys reach the plant (SIM_WIND_*) and are dispersible; the
+    settling time is counted from the gust's full strength.
+
+    No gust, a steady 3 m/s from the east (blowing west), the paper's design (no position
+    integral): the vehicle settles west of the spot, as the held gust leaves it off (0.99 m
+    in 4.6 m/s; the drag is about quadratic in the airspeed, so 3 m/s leaves over 0.2 m).
+    With moderate turbulence on top (W20 15.4 m/s: σ_u about 2.9 m/s at 10 m), the wind
+    seen is no longer the steady 3 m/s (the turbulence's correlation time here is L/V ≈
+    25 s, longer than the run, so only a change is asserted, not a size).
+    """
+    base = {"campaign": {"seed": 0, "runs": 1},
+            "flight": {"base": "gust-hover", "duration_s": 12.0, "gust_speed_m_s": 0.0,
+                       "gust_start_s": 0.0, "gust_rise_s": 1.0, "wind_speed_m_s": 3.0,
+                       "wind_from_deg": 90.0}}
+    steady = run_one(base, 0)
+    assert steady["status"] == "ok", steady["error"]
+    assert abs(steady["gust_peak_m_s"] - 3.0) < 0.01              # the wind that blew
+    assert steady["final_horizontal_m"] > 0.2 and not steady["crashed"]
+    # settled within the run: offset steady to 5 cm for the last part of it
+    assert 0.0 < steady["settling_time_s"] < 12.0 - 1.0 - 2.0
+    base["flight"]["turbulence_w20_m_s"] = 15.4
+    turbulent = run_one(base, 0)
+    assert turbulent["status"] == "ok", turbulent["error"]
+    assert abs(turbulent["gust_peak_m_s"] - 3.0) > 0.1           # the turbulence blew
+    # dispersible, and validated like the other flight numbers
+    spec = spec_from_mapping({**base, "dispersions": {"wind_from_deg": {
+        "uniform": [0.0, 360.0]}}}, "wind.yaml")
+    assert [d.name for d in spec.dispersions] == ["wind_from_deg"]

@@ -57,6 +57,8 @@ MALFORMED = [
     ("flight/base", "barrel-roll", "flight.base"),
     ("flight/estimator", "oracle", "flight.estimator"),
     ("flight/duration_s", -1.0, "flight.duration_s"),
+    ("flight/wind_speed_m_s", -1.0, "flight.wind_speed_m_s"),
+    ("flight/turbulence_w20_m_s", 40.0, "flight.turbulence_w20_m_s"),
     ("flight/position_integral", "no", "flight.position_integral"),
     ("flight/gust_speed", 3.0, "flight.gust_speed"),
     ("dispersions/wind_color", {"uniform": [0, 1]}, "dispersions.wind_color"),
