@@ -9,7 +9,8 @@ A spec is a YAML file (``examples/campaigns/gust_hover_mc.yaml``)::
     flight:
       base: gust-hover            # the paper's §4.5 hover in a held gust, in process
       estimator: truth            # truth | ekf (ekf: flown on the plant's truth until
-                                  # the EKF has aligned in the hover, about 8 s)
+                                  # the EKF has aligned in the hover, about 8 s: start
+                                  # the gust after it)
       duration_s: 17.0            # the gust starts at gust_start_s, 15 s before the end
       gust_start_s: 2.0
       gust_speed_m_s: 4.61        # the paper's 3.5 m/s north and 3 m/s east ...
