@@ -49,10 +49,13 @@ def run_seed(campaign_seed: int, index: int) -> int:
     return int(np.random.SeedSequence(campaign_seed, spawn_key=(index,)).generate_state(1)[0])
 
 
-def draws(spec: CampaignSpec, seed: int) -> dict:
-    """The dispersed values of the run with this seed, in the spec's (sorted) order."""
+def draws(spec: CampaignSpec, seed: int, index: int = 0) -> dict:
+    """The dispersed values of the run with this seed and index, in the spec's (sorted)
+    order: a grid's from the run's grid point (no random number drawn for it, so a spec
+    without grids draws what it always drew), the others from the seed."""
     from .spec import vehicle_numbers
     rng = np.random.default_rng(seed)
+    grid = spec.grid_point(index)
     nominal_vehicle = None
     out = {}
     for d in spec.dispersions:
@@ -62,7 +65,8 @@ def draws(spec: CampaignSpec, seed: int) -> dict:
             nominal = nominal_vehicle[d.name]
         else:
             nominal = float(spec.flight[d.name])
-        out[d.name] = d.draw(rng, nominal)
+        out[d.name] = d.apply(grid[d.name], nominal) if d.kind == "grid" else \
+            d.draw(rng, nominal)
     return out
 
 
@@ -204,7 +208,7 @@ def run_one(raw_spec: dict, index: int, keep_dir: str | None = None) -> dict:
     values = {}
     t0 = time.perf_counter()
     try:
-        values = draws(spec, seed)
+        values = draws(spec, seed, index)
         if keep_dir is not None:
             run_dir = Path(keep_dir)
             run_dir.mkdir(parents=True, exist_ok=True)

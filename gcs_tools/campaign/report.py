@@ -129,7 +129,9 @@ def write_report(root: Path) -> dict:
              + ("; ".join(s["criteria"]) or "no criteria (every flown run passes)") + ".", "",
              "## Dispersions", ""]
     for d in spec.dispersions:
-        lines.append(f"- `{d.name}`: {d.kind} [{d.a:g}, {d.b:g}]"
+        what = (f"grid [{', '.join(f'{v:g}' for v in d.values)}]" if d.kind == "grid"
+                else f"{d.kind} [{d.a:g}, {d.b:g}]")
+        lines.append(f"- `{d.name}`: {what}"
                      + (" relative" if d.relative else "")
                      + (f", clipped to [{d.clip[0]:g}, {d.clip[1]:g}]" if d.clip else ""))
     if not spec.dispersions:

@@ -36,7 +36,9 @@ Every key is checked before anything runs; a mistake raises :class:`SpecError`
 naming the key at fault (``dispersions.gust_speed_m_s.uniform: ...``).
 
 A dispersion draws one number per run: ``uniform: [low, high]`` or ``normal:
-[mean, sigma]``, optionally ``clip: [low, high]``.  ``relative: true`` makes it
+[mean, sigma]``, optionally ``clip: [low, high]``.  Or it is a grid, ``grid: [v1,
+v2, ...]``: the campaign then flies ``campaign.runs`` runs at every point of the
+grids' product (``runs`` is per point), the random dispersions drawn per run.  ``relative: true`` makes it
 a factor on the nominal value: ``nominal × (1 + draw)``.  The dispersible names
 are the flight's numeric keys (``gust_*``) and any number of the vehicle file,
 as ``vehicle.<section>.<key>``.
@@ -102,14 +104,19 @@ class SpecError(UserError):
 @dataclass(frozen=True)
 class Dispersion:
     name: str                       # "gust_speed_m_s" or "vehicle.body.mass_kg"
-    kind: str                       # "uniform" | "normal"
-    a: float                        # low | mean
-    b: float                        # high | sigma
+    kind: str                       # "uniform" | "normal" | "grid"
+    a: float                        # low | mean (grid: unused)
+    b: float                        # high | sigma (grid: unused)
     relative: bool = False
     clip: tuple | None = None
+    values: tuple = ()              # grid: the values, in order
 
     def draw(self, rng, nominal: float) -> float:
         x = rng.uniform(self.a, self.b) if self.kind == "uniform" else rng.normal(self.a, self.b)
+        return self.apply(x, nominal)
+
+    def apply(self, x: float, nominal: float) -> float:
+        """The value for the drawn (or grid) ``x``: relative or absolute, clipped."""
         value = nominal * (1.0 + x) if self.relative else x
         if self.clip is not None:
             value = min(max(value, self.clip[0]), self.clip[1])
@@ -143,12 +150,31 @@ class Criterion:
 class CampaignSpec:
     name: str
     seed: int
-    runs: int
+    runs: int                       # every run: campaign.runs at each grid point
     flight: dict
     dispersions: tuple
     metrics: tuple
     criteria: tuple
     raw: dict = field(repr=False, compare=False)
+
+    @property
+    def grid(self) -> tuple:
+        """The grid dispersions, in the spec's (sorted) order."""
+        return tuple(d for d in self.dispersions if d.kind == "grid")
+
+    def grid_point(self, index: int) -> dict:
+        """Run ``index``'s grid values: runs go through the grid's points in order (the
+        last grid name fastest), ``campaign.runs`` at each, one after the other."""
+        grid = self.grid
+        if not grid:
+            return {}
+        points = math.prod(len(d.values) for d in grid)
+        point = index // (self.runs // points)
+        out = {}
+        for d in reversed(grid):
+            point, k = divmod(point, len(d.values))
+            out[d.name] = d.values[k]
+        return out
 
     def digest(self) -> str:
         """The spec's identity: a campaign directory holds the runs of one spec only."""
@@ -294,12 +320,25 @@ def spec_from_mapping(data, source: str = "<spec>") -> CampaignSpec:
         elif dname not in FLIGHT_NUMBERS:
             raise SpecError(source, key, "not dispersible (a flight number: "
                             f"{', '.join(FLIGHT_NUMBERS)}, or vehicle.<section>.<key>)")
-        d = _mapping(d_in[dname], source, key, ("uniform", "normal", "relative", "clip"))
-        kinds = [k for k in ("uniform", "normal") if k in d]
+        d = _mapping(d_in[dname], source, key, ("uniform", "normal", "grid", "relative",
+                                                "clip"))
+        kinds = [k for k in ("uniform", "normal", "grid") if k in d]
         if len(kinds) != 1:
-            raise SpecError(source, key, "needs exactly one of uniform: [low, high] or "
-                            "normal: [mean, sigma]")
+            raise SpecError(source, key, "needs exactly one of uniform: [low, high], "
+                            "normal: [mean, sigma] or grid: [v1, v2, ...]")
         kind = kinds[0]
+        if kind == "grid":
+            g = d["grid"]
+            if not isinstance(g, list) or not g:
+                raise SpecError(source, f"{key}.grid", "must be a non-empty list of numbers")
+            values = tuple(_number(v, source, f"{key}.grid[{i}]") for i, v in enumerate(g))
+            relative = d.get("relative", False)
+            if not isinstance(relative, bool):
+                raise SpecError(source, f"{key}.relative", "must be true or false")
+            if "clip" in d:
+                raise SpecError(source, f"{key}.clip", "a grid's values are given: no clip")
+            dispersions.append(Dispersion(dname, "grid", 0.0, 0.0, relative, None, values))
+            continue
         a, b = _pair(d[kind], source, f"{key}.{kind}")
         if kind == "uniform" and not a <= b:
             raise SpecError(source, f"{key}.uniform", f"low {a:g} is above high {b:g}")
@@ -340,5 +379,6 @@ def spec_from_mapping(data, source: str = "<spec>") -> CampaignSpec:
         if lo is not None and hi is not None and lo > hi:
             raise SpecError(source, key, f"min {lo:g} is above max {hi:g}")
         criteria.append(Criterion(mname, min=lo, max=hi))
-    return CampaignSpec(name, seed, runs, flight, tuple(dispersions), tuple(m_in),
+    points = math.prod(len(d.values) for d in dispersions if d.kind == "grid")
+    return CampaignSpec(name, seed, runs * points, flight, tuple(dispersions), tuple(m_in),
                         tuple(criteria), raw)

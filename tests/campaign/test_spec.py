@@ -161,3 +161,31 @@ def test_the_position_integral_example_draws_the_same_runs():
     assert paper.flight["position_integral"] is False
     assert (posint.seed, posint.runs, posint.dispersions) == \
         (paper.seed, paper.runs, paper.dispersions)
+
+
+def test_a_grid_flies_runs_at_every_point_and_draws_the_rest_per_run():
+    data = example()
+    data["campaign"]["runs"] = 2
+    data["dispersions"] = {"gust_speed_m_s": {"grid": [2.0, 4.0, 6.0]},
+                           "gust_toward_deg": {"grid": [0.0, 90.0]},
+                           "vehicle.body.mass_kg": {"normal": [0.0, 0.05], "relative": True}}
+    spec = spec_from_mapping(data, "grid.yaml")
+    assert spec.runs == 2 * 3 * 2                        # runs per point × the grid's points
+    d = [draws(spec, run_seed(spec.seed, i), i) for i in range(spec.runs)]
+    points = [(x["gust_speed_m_s"], x["gust_toward_deg"]) for x in d]
+    # every point twice, in order, the last grid name fastest
+    assert points == [(s, t) for s in (2.0, 4.0, 6.0) for t in (0.0, 90.0) for _ in range(2)]
+    masses = [x["vehicle.body.mass_kg"] for x in d]
+    assert len(set(masses)) == len(masses)               # drawn per run, not per point
+    # a grid spends no random number: the mass is what a spec without the grids draws
+    plain = dict(data, dispersions={"vehicle.body.mass_kg": data["dispersions"][
+        "vehicle.body.mass_kg"]})
+    plain_spec = spec_from_mapping(plain, "plain.yaml")
+    assert masses[5] == draws(plain_spec, run_seed(spec.seed, 5), 5)["vehicle.body.mass_kg"]
+    for bad, key in [({"grid": []}, "dispersions.gust_speed_m_s.grid"),
+                     ({"grid": [1.0, "x"]}, "dispersions.gust_speed_m_s.grid[1]"),
+                     ({"grid": [1.0], "clip": [0, 1]}, "dispersions.gust_speed_m_s.clip")]:
+        data["dispersions"] = {"gust_speed_m_s": bad}
+        with pytest.raises(SpecError) as info:
+            spec_from_mapping(data, "bad.yaml")
+        assert info.value.key == key, str(info.value)
