@@ -164,6 +164,17 @@ def fly(spec: CampaignSpec, values: dict, seed: int, run_dir: Path) -> np.ndarra
 
 
 SETTLED_M = 0.05                 # settling_time_s: within this of the final offset
+TRACK_EVERY = 10                 # the row's track: every 10th truth row (50 Hz -> 5 Hz)
+
+
+def track(log_: np.ndarray) -> dict:
+    """The run's offset from the spot at 5 Hz, for the report's envelope of trajectories:
+    ``track_t_s``, ``track_h_m`` (horizontal) and ``track_dz_m`` (height, + down)."""
+    k = slice(0, None, TRACK_EVERY)
+    return {"track_t_s": log_["t_s"][k].tolist(),
+            "track_h_m": np.hypot(log_["p_n_m"][k] - SPOT_NED_M[0],
+                                  log_["p_e_m"][k] - SPOT_NED_M[1]).tolist(),
+            "track_dz_m": (log_["p_d_m"][k] - SPOT_NED_M[2]).tolist()}
 
 
 def metrics(log_: np.ndarray, settle_from_s: float = 0.0) -> dict:
@@ -221,6 +232,7 @@ def run_one(raw_spec: dict, index: int, keep_dir: str | None = None) -> dict:
         m = metrics(truth, settle_from_s=gust["gust_start_s"] + gust["gust_rise_s"])
         row.update(m)
         row["passed"] = spec.passed(m)
+        row.update(track(truth))
     except Exception as exc:                   # noqa: BLE001 - a failed run is a row, not a stop
         row["status"] = "failed"
         row["error"] = f"{type(exc).__name__}: {exc}"

@@ -105,7 +105,36 @@ def _figures(df, spec, root: Path) -> list[Path]:
         paths.append(root / "metric_vs_dispersion.png")
         fig.savefig(paths[-1], dpi=90)
         plt.close(fig)
+    if "track_h_m" in ok and len(ok):
+        paths.append(_envelope(ok, spec, root / "envelope.png", plt))
     return paths
+
+
+def _envelope(ok, spec, path: Path, plt) -> Path:
+    """Every flown run's offset against time (thin), and the p5-p95 band and median of
+    the runs at each instant: the envelope of trajectories."""
+    tracks = [(np.asarray(t, float), np.asarray(h, float), np.asarray(z, float))
+              for t, h, z in zip(ok["track_t_s"], ok["track_h_m"], ok["track_dz_m"])]
+    n = min(len(t) for t, _, _ in tracks)
+    t = tracks[0][0][:n]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for ax, k, label in ((axes[0], 1, "horizontal offset (m)"),
+                         (axes[1], 2, "height error, + down (m)")):
+        rows = np.array([tr[k][:n] for tr in tracks])
+        for r in rows[:200]:                       # at most 200 lines: the band says the rest
+            ax.plot(t, r, color="0.6", lw=0.4, alpha=0.5)
+        lo, mid, hi = np.percentile(rows, [5, 50, 95], axis=0)
+        ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.3, label="p5-p95")
+        ax.plot(t, mid, color="tab:blue", lw=1.5, label="median")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper left")
+    axes[1].set_xlabel("t (s)")
+    fig.suptitle(f"{spec.name}: envelope of {len(tracks)} trajectories")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
 
 
 def write_report(root: Path) -> dict:

@@ -84,6 +84,12 @@ def test_a_local_campaign_its_report_and_a_rerun(tmp_path):
     assert lo <= summary["pass_rate"] <= hi
     assert set(summary["metrics"]["max_horizontal_m"]) >= {"p5", "p50", "p95"}
     assert (out / "histograms.png").stat().st_size > 1000
+    # the envelope of trajectories, from each row's 5 Hz track (every 10th truth row of a
+    # 3 s flight at 50 Hz: 15 points), a subset of the rows the metrics were taken from
+    assert (out / "envelope.png").stat().st_size > 1000
+    for _, r in df.iterrows():
+        assert len(r["track_t_s"]) == len(r["track_h_m"]) == len(r["track_dz_m"]) == 15
+        assert max(r["track_h_m"]) <= r["max_horizontal_m"] + 1e-12
     assert "Wilson" in (out / "report.md").read_text()
     # one run again, bit for bit, with its logs and figure
     assert cli.main(["campaign", "rerun", str(out), "2"]) == 0
