@@ -21,6 +21,13 @@ trajectories where the vehicle is, the law is then exactly the hover law
 about the moving reference (the two designs have the same K), and a switch
 hover ↔ automatic does not bump.  When r turns (the path's heading, the
 paper's spiral) the integrators, components in h, are rotated with it.
+
+Not the paper's (``QS_POS_INT``, ``QS_MIX_PRIO``): hold and track integrate
+∫(p − p_ref) (track only across the reference's motion while it moves,
+:func:`_across`), start it empty when entered from another mode and carry it
+between each other (:meth:`LqrController._carried`); a command beyond the bus
+is desaturated with the attitude first (:func:`desaturate`) instead of clipped
+motor by motor.
 """
 
 from __future__ import annotations
