@@ -13,7 +13,8 @@
    delays one control step by 4 ms.  Measured in this window (the end of the catch):
    0.14 m without loss and 0.13 m with it.  So the margin is there to catch a loop that
    loses its estimate or its peer, not to measure the controller.
-2. **A 1 s and a 3 s sensor gap in real time** (``SIM_DROP_FOR`` through the plant's control port):
+2. **A 0.2 s, a 1 s and a 3 s sensor gap in real time** (``SIM_DROP_FOR`` through the plant's
+   control port; 0.2 s is shorter than the actuator time-out, so there the motors never stop):
    the lockstep cases are ``tests/reliability/test_sensor_gap.py``; here the plant runs on
    on the wall clock while nothing reaches the autopilot.  The motors hold the last
    command for the actuator time-out (0.5 s) and then stop, so the vehicle falls; the
@@ -122,7 +123,7 @@ def test_ten_percent_hil_loss_in_real_time_hovers_within_half_a_metre(tmp_path):
 ACTUATOR_TIMEOUT_S = 0.5
 
 
-@pytest.mark.parametrize("gap_s", [1.0, 3.0])
+@pytest.mark.parametrize("gap_s", [0.2, 1.0, 3.0])
 def test_a_sensor_gap_in_real_time_is_caught_and_flown_safely(tmp_path, gap_s):
     # the gap at 5 s, then 6 s to be back in a hover, and a second to spare
     with _RealTimePair(tmp_path, 0.0, 5.0 + gap_s + 7.0) as pair:
@@ -142,6 +143,19 @@ def test_a_sensor_gap_in_real_time_is_caught_and_flown_safely(tmp_path, gap_s):
     # where the gap was: the motors at zero from the actuator time-out on
     off = np.flatnonzero(cmd.max(axis=1) == 0.0)
     off = off[t[off] > t[_first_command(truth)]]
+    assert f"Sensor frames missing for {gap_s:.2f} s: holding" in log, log[-2000:]
+    if gap_s < ACTUATOR_TIMEOUT_S:
+        # shorter than the plant's actuator time-out: the motors hold the last command
+        # through it and never stop, so the vehicle hovers on; the bound is the issue's
+        # 0.5 m, as in the loss test (measured 0.12 m, most of it the end of the start's
+        # catch, which is still settling at 5 s)
+        assert not off.size, "the motors stopped in a gap shorter than the time-out"
+        after = t > 5.0
+        moved = np.max(np.abs(truth["p_d_m"][after] - truth["p_d_m"][after][0]))
+        assert moved < 0.5, f"moved {moved:.3f} m in height after a {gap_s} s gap"
+        assert np.all(np.abs(truth["v_d_m_s"][t > t[-1] - 1.0]) < 0.3)
+        print(f"{gap_s} s gap: motors never stopped, moved {moved:.3f} m in height")
+        return
     assert off.size, "the motors never stopped: no gap?"
     t_off0, t_off1 = t[off[0]], t[off[-1]]
     # the motors off for the gap less the 0.5 s time-out, less one truth row (20 ms) at each end
