@@ -145,11 +145,13 @@ class InProcessLoop:
               vehicle=None, design_vehicle=None, variant: str | None = None,
               initial_state: InitialState | None = None, takeoff_alt_m: float | None = None,
               hold_heading_deg: float | None = None, run_dir: Path | None = None,
-              duration_s: float = math.inf, schedule=None) -> "InProcessLoop":
+              duration_s: float = math.inf, schedule=None,
+              home: tuple = DEFAULT_HOME) -> "InProcessLoop":
         """The loop ``quadsitl up --lockstep`` would run for these options: the plant's
         seed is ``seed + instance`` (as the launcher passes it), the controller is designed
         on ``design_vehicle or vehicle``, an initial state starts the autopilot airborne.
-        ``takeoff_alt_m`` is the autopilot's ``--takeoff``; ``schedule`` a designed one."""
+        ``takeoff_alt_m`` is the autopilot's ``--takeoff``; ``schedule`` a designed one;
+        ``home`` the plant's (lat_deg, lon_deg, alt_m), its NED origin on the ground."""
         from autopilot.schedule import design_schedule
         from sitl.model import load_vehicle
         from sitl.plant import Rates
@@ -157,7 +159,7 @@ class InProcessLoop:
         if run_dir is not None:
             run_dir.mkdir(parents=True, exist_ok=True)
         plant = Plant(load_vehicle(vehicle), seed=seed + instance, rates=Rates(),
-                      home=DEFAULT_HOME, initial=initial_state, variant=variant)
+                      home=tuple(home), initial=initial_state, variant=variant)
         server_cfg = ServerConfig(port=4560 + instance, system_id=1 + instance, lockstep=True,
                                   duration_s=duration_s, run_dir=run_dir)
         ap_cfg = AutopilotConfig(instance=instance, estimator=estimator,

@@ -132,13 +132,47 @@ def _set_param(link, system: int, name: str, value: float, component: int) -> fl
 
 def fly(spec: CampaignSpec, values: dict, seed: int, run_dir: Path) -> np.ndarray:
     """Fly the base flight with the dispersed ``values``; the truth log (run_dir/truth.npy)."""
-    from sitl.initial_state import load_initial_state
-    from ..inprocess import InProcessLoop
     flight = dict(spec.flight)
     flight.update({k: v for k, v in values.items() if not k.startswith("vehicle.")})
     vehicle = _vehicle_file(spec, values, run_dir)
     design = spec.flight["vehicle"] if flight["design"] == "nominal" else vehicle
     plant_seed = seed if flight["sensor_seed"] == "per_run" else int(flight["sensor_seed"])
+    if flight["base"] == "mission":
+        _fly_mission(flight, vehicle, design, plant_seed, run_dir)
+    else:
+        _fly_gust_hover(flight, vehicle, design, plant_seed, run_dir)
+    return np.load(run_dir / "truth.npy")
+
+
+def reference_at(truth: np.ndarray, control: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The controller's reference position at each truth row (the last control row at or
+    before it), and whether the vehicle was armed then."""
+    k = np.clip(np.searchsorted(control["t_s"], truth["t_s"], side="right") - 1, 0,
+                len(control) - 1)
+    ref = np.stack([control[f"p_ref_{a}_m"][k] for a in "ned"], axis=1)
+    return ref, control["armed"][k] > 0.5
+
+
+def _set_up(loop, flight: dict):
+    """QS_POS_INT, then the wind and the gust through the ground link; the link and the
+    autopilot's heartbeat."""
+    ok, why = loop.face.params.set("QS_POS_INT", int(flight["position_integral"]))
+    if not ok:
+        raise RuntimeError(f"QS_POS_INT refused: {why}")
+    link = loop.ground()
+    hb = link.wait_vehicle(1, 30.0)
+    if hb is None:
+        raise RuntimeError("no heartbeat from the autopilot on the ground link")
+    for name, value in {**_wind_params(flight), **_gust_params(flight)}.items():
+        got = _set_param(link, hb.get_srcSystem(), name, value, PLANT_COMPONENT)
+        if not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-6):
+            raise RuntimeError(f"{name} = {value} refused (kept {got})")
+    return link, hb
+
+
+def _fly_gust_hover(flight: dict, vehicle, design, plant_seed: int, run_dir: Path) -> None:
+    from sitl.initial_state import load_initial_state
+    from ..inprocess import InProcessLoop
     state_file = run_dir / "initial_state.yaml"          # as the scenario passes it
     state_file.write_text(yaml.safe_dump(HOVER_10M))
     initial = load_initial_state(state_file)
@@ -146,35 +180,70 @@ def fly(spec: CampaignSpec, values: dict, seed: int, run_dir: Path) -> np.ndarra
                                initial_state=initial, hold_heading_deg=0.0, run_dir=run_dir,
                                duration_s=flight["duration_s"], schedule=_schedule(design))
     with loop:
-        ok, why = loop.face.params.set("QS_POS_INT", int(flight["position_integral"]))
-        if not ok:
-            raise RuntimeError(f"QS_POS_INT refused: {why}")
-        link = loop.ground()
-        hb = link.wait_vehicle(1, 30.0)
-        if hb is None:
-            raise RuntimeError("no heartbeat from the autopilot on the ground link")
-        for name, value in {**_wind_params(flight), **_gust_params(flight)}.items():
-            got = _set_param(link, hb.get_srcSystem(), name, value, PLANT_COMPONENT)
-            if not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-6):
-                raise RuntimeError(f"{name} = {value} refused (kept {got})")
+        _set_up(loop, flight)
         end = loop.run()
         if end != "duration reached":
             raise RuntimeError(f"the flight stopped early: {end}")
-    return np.load(run_dir / "truth.npy")
+
+
+ARM_WITHIN_S = 60.0                 # base: mission: the pre-arm checks pass within this
+
+
+def _fly_mission(flight: dict, vehicle, design, plant_seed: int, run_dir: Path) -> None:
+    """The mission file flown from the ground at its planned home, as a ground station
+    flies it: upload (mission, fence, rally), arm (retried while the pre-arm checks refuse,
+    the EKF converging), Mission mode; the run ends when the vehicle has landed and
+    disarmed, or at the flight's duration."""
+    from ..inprocess import InProcessLoop
+    from ..mission_transfer import Status, Upload, run_transfer
+    from ..planfile import read_plan_file
+    from ..vehicle import Target, run_command, set_mode_command
+    plan = read_plan_file(flight["mission"])
+    loop = InProcessLoop.build(seed=plant_seed, estimator=flight["estimator"], vehicle=vehicle,
+                               run_dir=run_dir, duration_s=flight["duration_s"],
+                               schedule=_schedule(design), home=plan.home)
+    with loop:
+        link, hb = _set_up(loop, flight)
+        target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
+        for mission_type, items in plan.lists().items():
+            if items or mission_type == 0:
+                transfer = run_transfer(link, Upload(target.system, target.component,
+                                                     mission_type, list(items)))
+                if transfer.status is not Status.SUCCESS:
+                    raise RuntimeError(f"mission upload failed: {transfer.reason()}")
+        while True:
+            cmd = run_command(link, target, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+            if cmd.accepted:
+                break
+            if loop.time_s > ARM_WITHIN_S:
+                raise RuntimeError(f"not armed within {ARM_WITHIN_S:.0f} s: {cmd.describe()}")
+            loop.run_to(loop.time_s + 1.0)
+        command, params = set_mode_command(target, "mission")
+        cmd = run_command(link, target, command, params)
+        if not cmd.accepted:
+            raise RuntimeError(f"Mission mode refused: {cmd.describe()}")
+        end = "time reached"
+        while end == "time reached" and loop.ap.flight.armed:
+            end = loop.run_to(loop.time_s + 0.5)
+            link.recv()                                 # telemetry: nobody reads it here
+        if end == "held by SIM_PAUSE_AT":
+            raise RuntimeError(f"the flight stopped early: {end}")
 
 
 SETTLED_M = 0.05                 # settling_time_s: within this of the final offset
 TRACK_EVERY = 10                 # the row's track: every 10th truth row (50 Hz -> 5 Hz)
 
 
-def track(log_: np.ndarray) -> dict:
-    """The run's offset from the spot at 5 Hz, for the report's envelope of trajectories:
-    ``track_t_s``, ``track_h_m`` (horizontal) and ``track_dz_m`` (height, + down)."""
+def track(log_: np.ndarray, target: np.ndarray) -> dict:
+    """The run's error at 5 Hz, for the report's envelope of trajectories: from ``target``
+    (the spot, or the reference at each row; NaN where there is none): ``track_t_s``,
+    ``track_h_m`` (horizontal) and ``track_dz_m`` (height, + down)."""
     k = slice(0, None, TRACK_EVERY)
+    target = np.broadcast_to(target, (len(log_), 3))[k]
     return {"track_t_s": log_["t_s"][k].tolist(),
-            "track_h_m": np.hypot(log_["p_n_m"][k] - SPOT_NED_M[0],
-                                  log_["p_e_m"][k] - SPOT_NED_M[1]).tolist(),
-            "track_dz_m": (log_["p_d_m"][k] - SPOT_NED_M[2]).tolist()}
+            "track_h_m": np.hypot(log_["p_n_m"][k] - target[:, 0],
+                                  log_["p_e_m"][k] - target[:, 1]).tolist(),
+            "track_dz_m": (log_["p_d_m"][k] - target[:, 2]).tolist()}
 
 
 def metrics(log_: np.ndarray, settle_from_s: float = 0.0) -> dict:
@@ -204,6 +273,40 @@ def metrics(log_: np.ndarray, settle_from_s: float = 0.0) -> dict:
         "touchdown_n_m": float(p[contact[0], 0]) if len(contact) else math.nan,
         "touchdown_e_m": float(p[contact[0], 1]) if len(contact) else math.nan,
         "settling_time_s": settling,
+        "mission_completed": False, "max_tracking_error_m": math.nan,
+        "landed_from_home_n_m": math.nan, "landed_from_home_e_m": math.nan,
+    }
+
+
+HARD_CONTACT_M_S = 1.0           # base: mission: a ground contact faster than this crashed
+
+
+def mission_metrics(log_: np.ndarray, control: np.ndarray) -> dict:
+    """A mission run's metrics (spec.METRICS; the gust-hover's spot metrics are NaN)."""
+    p = np.stack([log_["p_n_m"], log_["p_e_m"], log_["p_d_m"]], axis=1)
+    v = np.stack([log_["v_n_m_s"], log_["v_e_m_s"], log_["v_d_m_s"]], axis=1)
+    t = log_["t_s"]
+    on_ground = log_["f_ground_d_N"] < 0.0
+    ref, armed = reference_at(log_, control)
+    airborne = armed & ~on_ground & np.all(np.isfinite(ref), axis=1)
+    err = np.linalg.norm(p - ref, axis=1)
+    hard = on_ground & (np.linalg.norm(v, axis=1) > HARD_CONTACT_M_S)
+    finite = bool(np.all(np.isfinite(p)))
+    energy = float(np.sum(0.5 * (log_["p_bat_W"][1:] + log_["p_bat_W"][:-1]) * np.diff(t)))
+    armed_ever = bool(np.any(control["armed"] > 0.5))
+    completed = armed_ever and control["armed"][-1] < 0.5 and bool(on_ground[-1])
+    nan = math.nan
+    return {
+        "max_position_error_m": nan, "max_horizontal_m": nan, "max_abs_dz_m": nan,
+        "final_horizontal_m": nan, "final_abs_dz_m": nan, "settling_time_s": nan,
+        "touchdown_n_m": nan, "touchdown_e_m": nan,
+        "energy_J": energy,
+        "gust_peak_m_s": float(np.max(np.hypot(log_["wind_n_m_s"], log_["wind_e_m_s"]))),
+        "crashed": bool(np.any(hard) or not finite),
+        "mission_completed": completed,
+        "max_tracking_error_m": float(np.max(err[airborne])) if np.any(airborne) else nan,
+        "landed_from_home_n_m": float(p[-1, 0]) if on_ground[-1] else nan,
+        "landed_from_home_e_m": float(p[-1, 1]) if on_ground[-1] else nan,
     }
 
 
@@ -224,15 +327,22 @@ def run_one(raw_spec: dict, index: int, keep_dir: str | None = None) -> dict:
             run_dir = Path(keep_dir)
             run_dir.mkdir(parents=True, exist_ok=True)
             truth = fly(spec, values, seed, run_dir)
+            control = np.load(run_dir / "control.npy")
         else:
             with tempfile.TemporaryDirectory(prefix="quadsitl-run-") as tmp:
                 truth = fly(spec, values, seed, Path(tmp))
+                control = np.load(Path(tmp) / "control.npy")
         row["truth_sha256"] = hashlib.sha256(truth.tobytes()).hexdigest()
-        gust = {**spec.flight, **values}
-        m = metrics(truth, settle_from_s=gust["gust_start_s"] + gust["gust_rise_s"])
+        if spec.flight["base"] == "mission":
+            m = mission_metrics(truth, control)
+            target = reference_at(truth, control)[0]
+        else:
+            gust = {**spec.flight, **values}
+            m = metrics(truth, settle_from_s=gust["gust_start_s"] + gust["gust_rise_s"])
+            target = SPOT_NED_M
         row.update(m)
         row["passed"] = spec.passed(m)
-        row.update(track(truth))
+        row.update(track(truth, target))
     except Exception as exc:                   # noqa: BLE001 - a failed run is a row, not a stop
         row["status"] = "failed"
         row["error"] = f"{type(exc).__name__}: {exc}"

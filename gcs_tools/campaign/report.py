@@ -118,12 +118,13 @@ def _envelope(ok, spec, path: Path, plt) -> Path:
     n = min(len(t) for t, _, _ in tracks)
     t = tracks[0][0][:n]
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for ax, k, label in ((axes[0], 1, "horizontal offset (m)"),
+    what = "the reference" if spec.flight["base"] == "mission" else "the spot"
+    for ax, k, label in ((axes[0], 1, f"horizontal error from {what} (m)"),
                          (axes[1], 2, "height error, + down (m)")):
         rows = np.array([tr[k][:n] for tr in tracks])
         for r in rows[:200]:                       # at most 200 lines: the band says the rest
             ax.plot(t, r, color="0.6", lw=0.4, alpha=0.5)
-        lo, mid, hi = np.percentile(rows, [5, 50, 95], axis=0)
+        lo, mid, hi = np.nanpercentile(rows, [5, 50, 95], axis=0)
         ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.3, label="p5-p95")
         ax.plot(t, mid, color="tab:blue", lw=1.5, label="median")
         ax.set_ylabel(label)

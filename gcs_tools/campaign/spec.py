@@ -35,6 +35,13 @@ A spec is a YAML file (``examples/campaigns/gust_hover_mc.yaml``)::
 Every key is checked before anything runs; a mistake raises :class:`SpecError`
 naming the key at fault (``dispersions.gust_speed_m_s.uniform: ...``).
 
+The base flight is ``gust-hover`` (the paper's §4.5 hover, starting in the air at 10 m)
+or ``mission``: ``flight.mission`` names a QGroundControl ``.plan`` or QGC WPL 110 file,
+flown from the ground at its planned home (upload, arm once the pre-arm checks pass,
+Mission mode) until the vehicle has landed and disarmed, or ``duration_s`` (300 s unless
+given); there is no gust unless ``gust_speed_m_s`` asks for one.  Each base has its
+metrics (``METRICS`` says which); the other's are NaN.
+
 A dispersion draws one number per run: ``uniform: [low, high]`` or ``normal:
 [mean, sigma]``, optionally ``clip: [low, high]``.  Or it is a grid, ``grid: [v1,
 v2, ...]``: the campaign then flies ``campaign.runs`` runs at every point of the
@@ -58,7 +65,8 @@ import yaml
 
 from ..errors import UserError
 
-BASES = ("gust-hover",)
+BASES = ("gust-hover", "mission")
+MISSION_DURATION_S = 300.0          # base: mission: the longest a run may take by default
 ESTIMATORS = ("truth", "ekf")
 DESIGNS = ("nominal", "dispersed")
 # the flight's numeric keys a dispersion may draw
@@ -73,13 +81,21 @@ METRICS = {
     "final_abs_dz_m": "height error at the end",
     "energy_J": "battery energy used (∫ p_bat dt)",
     "gust_peak_m_s": "largest horizontal wind seen",
-    "crashed": "ground contact or a non-finite state",
+    "crashed": "gust-hover: ground contact or a non-finite state; mission: a ground contact "
+               "faster than 1 m/s, or a non-finite state",
+    "mission_completed": "mission: landed and disarmed within the flight's duration "
+                         "(gust-hover: false)",
+    "max_tracking_error_m": "mission: largest distance from the controller's reference "
+                            "while airborne (gust-hover: NaN)",
+    "landed_from_home_n_m": "mission: north of home where the vehicle came to rest (NaN: in "
+                            "the air at the end)",
+    "landed_from_home_e_m": "mission: east of home where the vehicle came to rest",
     "touchdown_n_m": "north of the first ground contact (NaN: none)",
     "touchdown_e_m": "east of the first ground contact (NaN: none)",
     "settling_time_s": "from the gust's full strength until the horizontal offset stays "
                        "within 5 cm of its value at the end (0: it never left it)",
 }
-BOOLEAN_METRICS = ("crashed",)
+BOOLEAN_METRICS = ("crashed", "mission_completed")
 DEFAULT_FLIGHT = {
     "base": "gust-hover", "estimator": "truth", "duration_s": 17.0, "gust_start_s": 2.0,
     # the paper's gust (§4.5, Fig. 15): 3.5 m/s north and 3 m/s east, 5 s rise
@@ -90,6 +106,9 @@ DEFAULT_FLIGHT = {
     # a steady wind (where it comes from, as SIM_WIND_DIR) and Dryden turbulence (W20, the
     # wind 20 ft up, as SIM_WIND_TURB) under the gust; 0: none
     "wind_speed_m_s": 0.0, "wind_from_deg": 0.0, "turbulence_w20_m_s": 0.0,
+    # base: mission: a QGroundControl .plan or QGC WPL 110 file, flown from the ground at
+    # its planned home (takeoff, the items, its landing); relative to the spec's folder
+    "mission": None,
 }
 
 
@@ -262,6 +281,27 @@ def _vehicle_numbers(path: str) -> dict:
     return out
 
 
+def _mission_file(value, source: str) -> str:
+    """The mission file's absolute path, read once to refuse a bad one before anything runs."""
+    from ..planfile import MissionFileError, read_plan_file
+    if not isinstance(value, str) or not value:
+        raise SpecError(source, "flight.mission", "base: mission needs a mission file "
+                        "(a .plan or QGC WPL 110 file)")
+    path = Path(value)
+    if not path.is_absolute():
+        path = Path(source).resolve().parent / path
+    try:
+        plan = read_plan_file(path)
+    except MissionFileError as exc:
+        raise SpecError(source, "flight.mission", str(exc)) from None
+    if not plan.mission:
+        raise SpecError(source, "flight.mission", f"{value}: no mission items")
+    if plan.home is None:
+        raise SpecError(source, "flight.mission", f"{value}: no planned home (the flight "
+                        "starts there)")
+    return str(path)
+
+
 def spec_from_mapping(data, source: str = "<spec>") -> CampaignSpec:
     raw = copy.deepcopy(data)
     top = _mapping(data, source, "", ("campaign", "flight", "dispersions", "metrics", "pass"),
@@ -274,6 +314,10 @@ def spec_from_mapping(data, source: str = "<spec>") -> CampaignSpec:
 
     f_in = _mapping(top["flight"], source, "flight", tuple(DEFAULT_FLIGHT), ("base",))
     flight = dict(DEFAULT_FLIGHT, **f_in)
+    if flight["base"] == "mission":
+        # a mission's own defaults: no gust unless asked for, and time to fly it
+        flight["gust_speed_m_s"] = f_in.get("gust_speed_m_s", 0.0)
+        flight["duration_s"] = f_in.get("duration_s", MISSION_DURATION_S)
     _choice(flight["base"], source, "flight.base", BASES)
     _choice(flight["estimator"], source, "flight.estimator", ESTIMATORS)
     _choice(flight["design"], source, "flight.design", DESIGNS)
@@ -297,6 +341,11 @@ def spec_from_mapping(data, source: str = "<spec>") -> CampaignSpec:
         raise SpecError(source, "flight.position_integral", "must be true or false")
     if flight["sensor_seed"] != "per_run":
         _integer(flight["sensor_seed"], source, "flight.sensor_seed", 0)
+    if flight["base"] == "mission":
+        flight["mission"] = _mission_file(flight["mission"], source)
+        raw["flight"]["mission"] = flight["mission"]
+    elif flight["mission"] is not None:
+        raise SpecError(source, "flight.mission", "a mission file needs base: mission")
     if flight["vehicle"] is not None:
         vpath = Path(flight["vehicle"])
         if not vpath.is_absolute():

@@ -7,6 +7,7 @@ stays fast; the flights are the in-process gust-hover of a real campaign.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -15,12 +16,13 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pytest
 import yaml
 
 from gcs_tools import cli
 from gcs_tools.campaign.flight import run_one, run_seed
 from gcs_tools.campaign.runner import run_campaign
-from gcs_tools.campaign.spec import spec_from_mapping
+from gcs_tools.campaign.spec import SpecError, spec_from_mapping
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -184,3 +186,47 @@ def test_a_steady_wind_and_turbulence_under_the_gust_and_the_settling_time():
     spec = spec_from_mapping({**base, "dispersions": {"wind_from_deg": {
         "uniform": [0.0, 360.0]}}}, "wind.yaml")
     assert [d.name for d in spec.dispersions] == ["wind_from_deg"]
+
+
+def _mission_file(path: Path) -> Path:
+    """Take off to 3 m, 6 m north, land there: a QGroundControl .plan with its home."""
+    from pymavlink.dialects.v20 import all as mavlink
+
+    from gcs_tools.mission_transfer import WireItem
+    from gcs_tools.planfile import Plan, write_plan_file
+    home = (47.397742, 8.545594, 488.0)              # not the plant's default: it follows
+    items = [WireItem.at_offset(home, 0.0, 0.0, 3.0, command=mavlink.MAV_CMD_NAV_TAKEOFF),
+             WireItem.at_offset(home, 6.0, 0.0, 3.0),
+             WireItem.at_offset(home, 6.0, 0.0, 0.0, command=mavlink.MAV_CMD_NAV_LAND)]
+    write_plan_file(Plan(mission=items, home=home), path)
+    return path
+
+
+def test_a_mission_file_as_the_base_flight(tmp_path):
+    """base: mission flies the file from the ground at its planned home, in a dispersed
+    wind; each run lands where the file says (0.5 m: twice the crosswind mission's
+    touchdown goal of issue 14, for a shorter flight with less time to learn the wind)."""
+    plan = _mission_file(tmp_path / "hop.plan")
+    raw = {"campaign": {"seed": 5, "runs": 2},
+           "flight": {"base": "mission", "mission": str(plan), "estimator": "truth",
+                      "position_integral": True, "wind_speed_m_s": 3.0, "duration_s": 60.0},
+           "dispersions": {"wind_from_deg": {"uniform": [0.0, 360.0]}},
+           "pass": {"mission_completed": True, "crashed": False,
+                    "max_tracking_error_m": {"max": 1.0}}}
+    rows = [run_one(raw, i) for i in range(2)]
+    for r in rows:
+        assert r["status"] == "ok", r["error"]
+        assert r["mission_completed"] and not r["crashed"], r
+        assert math.hypot(r["landed_from_home_n_m"] - 6.0, r["landed_from_home_e_m"]) < 0.5, r
+        assert r["max_tracking_error_m"] < 1.0 and r["passed"], r
+        assert abs(r["gust_peak_m_s"] - 3.0) < 0.01                 # the wind, no gust
+        assert math.isnan(r["max_horizontal_m"])                    # a hover's metric
+    assert rows[0]["d.wind_from_deg"] != rows[1]["d.wind_from_deg"]
+    # refused before anything flies: no file, a file for another base, a file that is not one
+    for flight, key in [({"base": "mission"}, "flight.mission"),
+                        ({"base": "gust-hover", "mission": str(plan)}, "flight.mission"),
+                        ({"base": "mission", "mission": str(tmp_path / "none.plan")},
+                         "flight.mission")]:
+        with pytest.raises(SpecError) as info:
+            spec_from_mapping({"campaign": {"seed": 1, "runs": 1}, "flight": flight}, "m.yaml")
+        assert info.value.key == key, str(info.value)

@@ -189,3 +189,11 @@ def test_a_grid_flies_runs_at_every_point_and_draws_the_rest_per_run():
         with pytest.raises(SpecError) as info:
             spec_from_mapping(data, "bad.yaml")
         assert info.value.key == key, str(info.value)
+
+
+def test_the_mission_example_spec_loads_with_its_mission_file():
+    spec = load_spec(EXAMPLE.parent / "mission_wind_mc.yaml")
+    assert spec.flight["base"] == "mission" and spec.runs == 100
+    assert Path(spec.flight["mission"]).name == "triangle.plan"
+    assert Path(spec.flight["mission"]).is_absolute()      # resolved beside the spec
+    assert spec.flight["gust_speed_m_s"] == 0.0            # no gust unless asked for
