@@ -216,7 +216,11 @@ def test_every_reported_altitude_agrees_with_the_estimate(ekf_climbs):
     assert flying, "no HOME_POSITION in flight"
     assert len({(m.latitude, m.longitude, m.altitude) for m in flying}) == 1
     after = flying
-    z_arm = float(_estimate_at(ctl, np.array([t_arm]), "p_d_m")[0])
+    # the estimate at the arming itself: the control log's first armed row (t_start is when
+    # the ground script had also set Mission mode, later by a wall-clock round trip; on a
+    # busy machine the takeoff had begun and moved the estimate 2 cm by then)
+    t_armed = float(ctl["t_s"][np.flatnonzero(ctl["armed"] > 0.5)[0]])
+    z_arm = float(_estimate_at(ctl, np.array([t_armed]), "p_d_m")[0])
     assert abs(after[-1].z - z_arm) <= 0.02, (after[-1].z, z_arm)
     seen = set()
     checks = []                           # (kind, received at, height in the origin frame, its time)
