@@ -288,8 +288,13 @@ def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path
     # start once the plant has a peer.  The plant's sim time when a heartbeat arrives is at
     # most speed × (its wall time − W0).  (The vehicle falls from the start: the checks at
     # the end need the answers to start within ~1 s.)
+    # The plant reads the heartbeat on a frame of its own, as late as the machine lets it
+    # run: that delay is bounded by the worst lateness the run measured (a CI-like run with
+    # both cores busy saw the plant take it 4 ms of wall, 16 ms simulated, after the slack).
     hello = min((w for w in r.hello_wall if w >= w0), default=w0)
-    assert t_first <= speed * (hello - w0) + speed * r.hello_s + slack_s, (t_first, hello - w0)
+    worst_late = max(0.0, max(late.values()))
+    assert t_first <= speed * (hello - w0 + r.hello_s + worst_late) + slack_s, \
+        (t_first, hello - w0, worst_late)
     assert t_first < 1.0
     # flying on the commands from the first answer on (it takes effect when it arrives:
     # the first answer left when frame t_first reached the responder, late[t_first] wall
