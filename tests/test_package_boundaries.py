@@ -162,6 +162,14 @@ def test_the_packages_import_graph_has_no_loop():
     assert edges["sitl"] == set() and edges["autopilot"] == {"sitl"}
 
 
+def _run_snippet(code: str) -> str:
+    """``python -c code`` from the repository root; its standard output (it must succeed)."""
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    return run.stdout
+
+
 @pytest.mark.parametrize("package", ["sitl", "autopilot"])
 def test_a_process_runs_its_own_command_line_without_gcs_tools(package):
     # `python -m <package> --help`, then the modules it loaded
@@ -173,11 +181,9 @@ def test_a_process_runs_its_own_command_line_without_gcs_tools(package):
             "    status = exc.code\n"
             "print('STATUS', status)\n"
             "print('LOADED', sorted(m for m in sys.modules if m.split('.')[0] == 'gcs_tools'))\n")
-    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    assert f"usage: python -m {package}" in run.stdout and "--instance" in run.stdout
-    assert "STATUS 0" in run.stdout and "LOADED []" in run.stdout, run.stdout
+    out = _run_snippet(code)
+    assert f"usage: python -m {package}" in out and "--instance" in out
+    assert "STATUS 0" in out and "LOADED []" in out, out
 
 
 def test_the_three_packages_map_geodetic_coordinates_on_one_sphere():
@@ -198,10 +204,8 @@ def test_the_flying_autopilot_does_not_import_the_design_libraries():
             "import autopilot.app, autopilot.run, autopilot.gcs.face, autopilot.estimator\n"
             "heavy = ('control', 'scipy.optimize', 'scipy.signal', 'matplotlib')\n"
             "print('LOADED', sorted(m for m in sys.modules if m in heavy))\n")
-    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    assert "LOADED []" in run.stdout, run.stdout
+    out = _run_snippet(code)
+    assert "LOADED []" in out, out
 
 
 def test_quadsitl_up_and_its_processes_parse_their_command_lines_without_the_kernels():
@@ -219,7 +223,5 @@ def test_quadsitl_up_and_its_processes_parse_their_command_lines_without_the_ker
             "assert 'numba' not in sys.modules\n"
             "cli.build_parser()\n"
             "print('NUMBA', 'numba' in sys.modules)\n")
-    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    assert "NUMBA False" in run.stdout, run.stdout
+    out = _run_snippet(code)
+    assert "NUMBA False" in out, out

@@ -115,21 +115,6 @@ def _wind_params(flight: dict) -> dict:
             "SIM_WIND_TURB": flight["turbulence_w20_m_s"]}
 
 
-def _set_param(link, system: int, name: str, value: float, component: int) -> float:
-    """PARAM_SET and its echo on the ground link (the face's clock, the simulation held)."""
-    msg = link.mav.param_set_encode(system, component, name.encode(), float(value),
-                                    mavlink.MAV_PARAM_TYPE_REAL32)
-    for _ in range(5):
-        link.send(msg)
-        deadline = link.clock() + 1.0
-        while link.clock() < deadline:
-            for m in link.recv(0.1):
-                if (m.get_type() == "PARAM_VALUE" and m.get_srcComponent() == component
-                        and m.param_id.rstrip("\x00") == name):
-                    return m.param_value
-    raise RuntimeError(f"no PARAM_VALUE echo for {name}")
-
-
 def fly(spec: CampaignSpec, values: dict, seed: int, run_dir: Path) -> np.ndarray:
     """Fly the base flight with the dispersed ``values``; the truth log (run_dir/truth.npy)."""
     flight = dict(spec.flight)
@@ -154,8 +139,10 @@ def reference_at(truth: np.ndarray, control: np.ndarray) -> tuple[np.ndarray, np
 
 
 def _set_up(loop, flight: dict):
-    """QS_POS_INT, then the wind and the gust through the ground link; the link and the
-    autopilot's heartbeat."""
+    """QS_POS_INT, then the wind and the gust through the ground link (routed by the
+    autopilot to the plant's component); the link and the autopilot's heartbeat."""
+    from ..params import ParamClient
+    from ..vehicle import Target
     ok, why = loop.face.params.set("QS_POS_INT", int(flight["position_integral"]))
     if not ok:
         raise RuntimeError(f"QS_POS_INT refused: {why}")
@@ -163,9 +150,11 @@ def _set_up(loop, flight: dict):
     hb = link.wait_vehicle(1, 30.0)
     if hb is None:
         raise RuntimeError("no heartbeat from the autopilot on the ground link")
+    plant = ParamClient(link, Target(hb.get_srcSystem(), hb.get_srcComponent(), hb),
+                        component=PLANT_COMPONENT)
     for name, value in {**_wind_params(flight), **_gust_params(flight)}.items():
-        got = _set_param(link, hb.get_srcSystem(), name, value, PLANT_COMPONENT)
-        if not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-6):
+        ok, got = plant.set(name, value, mavlink.MAV_PARAM_TYPE_REAL32)
+        if not ok:
             raise RuntimeError(f"{name} = {value} refused (kept {got})")
     return link, hb
 

@@ -40,6 +40,7 @@ import yaml
 from pymavlink.dialects.v20 import all as mavlink
 
 from ..mission_transfer import Status, Upload, WireItem, run_transfer
+from ..params import ParamClient
 from ..vehicle import Target, run_command, set_mode_command
 from .report import Result, panels
 from .session import ScenarioError
@@ -171,16 +172,6 @@ class Flight:
     path_ne: tuple               # the horizontal waypoints flown, from the hover spot
 
 
-def _set_param(link, loop, name: str, value: float) -> None:
-    link.send(link.mav.param_set_encode(1, 1, name.encode(), float(value),
-                                        mavlink.MAV_PARAM_TYPE_REAL32), 1)
-    loop.pump()
-    echo = [m for m in link.recv() if m.get_type() == "PARAM_VALUE"
-            and m.param_id.rstrip("\x00") == name]
-    if not echo or echo[-1].param_value != value:
-        raise ScenarioError(f"{name} = {value} not taken by the autopilot")
-
-
 def fly(run_dir: Path, *, estimator: str = "truth", vehicle=None, schedule=None,
         wind_m_s: float = MEAN_WIND_M_S, w20_m_s: float = 0.0, hover_s: float = HOVER_S,
         leg_m: float = LEG_M, variant: str | None = None, seed: int = SEED,
@@ -207,7 +198,10 @@ def fly(run_dir: Path, *, estimator: str = "truth", vehicle=None, schedule=None,
         if hb is None:
             raise ScenarioError("no heartbeat from the autopilot on the ground link")
         target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
-        _set_param(link, loop, "QS_POS_INT", 1.0)
+        ok, got = ParamClient(link, target).set("QS_POS_INT", 1.0,
+                                                mavlink.MAV_PARAM_TYPE_REAL32)
+        if not ok:
+            raise ScenarioError(f"QS_POS_INT = 1 not taken by the autopilot (it says {got})")
         loop.run_to(TAKEOFF_S + hover_s)
         items = [WireItem(mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED, 1.0,
                           SPEED_M_S, -1.0, 0.0),

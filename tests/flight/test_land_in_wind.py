@@ -21,6 +21,7 @@ import pytest
 from pymavlink.dialects.v20 import all as mavlink
 
 from gcs_tools.inprocess import InProcessLoop
+from gcs_tools.params import ParamClient
 from gcs_tools.vehicle import Target, run_command
 
 WIND_M_S = 5.0
@@ -29,15 +30,6 @@ TAKEOFF_M = 5.0
 # swings with the gusts, and the detector's support test without a stopped v_z cut the
 # motors 9.2 m up (the turbulence scenario); the detector now wants the stop with GPS
 MODERATE_W20_M_S = 15.4
-
-
-def _param(link, loop, name: str, value: float) -> None:
-    link.send(link.mav.param_set_encode(1, 1, name.encode(), value,
-                                        mavlink.MAV_PARAM_TYPE_REAL32), 1)
-    loop.pump()
-    echo = [m for m in link.recv() if m.get_type() == "PARAM_VALUE"
-            and m.param_id.rstrip("\x00") == name]
-    assert echo and echo[-1].param_value == value, echo
 
 
 @pytest.mark.parametrize("pos_int, w20", [(0, 0.0), (1, 0.0), (1, MODERATE_W20_M_S)],
@@ -50,7 +42,9 @@ def test_land_in_a_5_m_s_wind_stops_the_motors_on_the_ground(tmp_path, pos_int, 
         link = loop.ground()
         hb = link.wait_vehicle(1, 30.0)
         target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
-        _param(link, loop, "QS_POS_INT", float(pos_int))
+        ok, got = ParamClient(link, target).set("QS_POS_INT", float(pos_int),
+                                                mavlink.MAV_PARAM_TYPE_REAL32)
+        assert ok and got == pos_int, got
         loop.run_to(20.0)                                   # up, and settled in the wind
         assert -loop.plant.x[2] > TAKEOFF_M - 0.5
         cmd = run_command(link, target, mavlink.MAV_CMD_NAV_LAND, ())
