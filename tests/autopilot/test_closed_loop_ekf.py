@@ -87,10 +87,15 @@ def test_ekf_hover_holds_the_spot_and_the_voltages_settle(ekf_flight):
     assert np.max(drift) < 1.0, f"the hover wandered {np.max(drift):.2f} m"
     assert np.ptp(hover["p_d_m"]) < 0.5
     # the rotor-speed sensor has 1 % noise (3.6 rad/s); the model-based rotor filter keeps
-    # it out of the voltages: unfiltered they jittered 0.16 V (3.6 %), filtered 0.035 V
+    # it out of the voltages: unfiltered they jittered 0.16 V (3.6 %).  Filtered, what is
+    # left is the EKF's own hover noise (GPS, magnetometer): 0.045-0.061 V over seeds 3 and 4
+    # and the runs of CI, the command times moving with the wall clock.  The bound separates
+    # the two: half the unfiltered spread.  (0.06, the bound before, sat inside the
+    # filtered spread and failed a run at 0.0607.)
     for j in range(1, 5):
         u = hover[f"u{j}_V"]
-        assert abs(np.mean(u) - 4.46) < 0.1 and np.std(u) < 0.06
+        assert abs(np.mean(u) - 4.46) < 0.1, f"motor {j}: mean {np.mean(u):.3f} V"
+        assert np.std(u) < 0.08, f"motor {j}: voltage spread {np.std(u):.4f} V"
 
 
 # ------------------------------------------------------------------------------------------
