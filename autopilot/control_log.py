@@ -27,6 +27,8 @@ COLUMNS = (["t_s"] + [f"p_{a}_m" for a in "ned"] + [f"v_{a}_m_s" for a in "ned"]
 DTYPE = np.dtype([(c, "<f8") for c in COLUMNS])
 _HEADER = 4096
 _BLOCK = 512
+_NAN17 = [np.nan] * 17          # no estimate yet: p, v, q, w, omega
+_NAN11 = [np.nan] * 11          # no setpoint: references, heading, tilt, working point
 
 
 class ControlLog:
@@ -49,29 +51,25 @@ class ControlLog:
         self.file.seek(0, 2)
 
     def append(self, t_s, state, setpoint, u, v_bus, saturated, armed) -> None:
-        row = self.buf[self.fill]
-        row[:] = np.nan
-        row[0] = t_s
+        # one row as a list, stored with one assignment: a slice assignment per group costs
+        # about 1 µs each, and this runs every frame
+        row = [t_s]
         if state is not None:
-            row[1:4] = state.p_ned
-            row[4:7] = state.v_ned
-            row[7:11] = state.q_ned_b
-            row[11:14] = state.w_b
-            row[14:18] = state.omega_rad_s
+            row += [*state.p_ned, *state.v_ned, *state.q_ned_b, *state.w_b, *state.omega_rad_s]
+        else:
+            row += _NAN17
         if setpoint is not None:
-            row[18:21] = setpoint.p_ref_ned
-            row[21:24] = setpoint.v_ref_ned
             R = setpoint.R_ir
-            row[24] = heading_of_dcm(R)
-            row[25] = np.arctan2(R[2, 1], R[2, 2])      # r's tilt, 3-2-1 roll of r
-            row[26] = -np.arcsin(np.clip(R[2, 0], -1, 1))
-            row[27] = setpoint.speed_m_s
-            row[28] = setpoint.climb_m_s
-            row[35] = MODE_CODES.get(setpoint.mode, -1)
-        row[29:33] = u
-        row[33] = v_bus
-        row[34] = float(saturated)
-        row[36] = float(armed)
+            row += [*setpoint.p_ref_ned, *setpoint.v_ref_ned, heading_of_dcm(R),
+                    np.arctan2(R[2, 1], R[2, 2]),           # r's tilt, 3-2-1 roll of r
+                    -np.arcsin(np.clip(R[2, 0], -1, 1)), setpoint.speed_m_s,
+                    setpoint.climb_m_s]
+            mode = MODE_CODES.get(setpoint.mode, -1)
+        else:
+            row += _NAN11
+            mode = np.nan
+        row += [*u, v_bus, float(saturated), mode, float(armed)]
+        self.buf[self.fill] = row
         self.fill += 1
         if self.fill == _BLOCK:
             self.flush()

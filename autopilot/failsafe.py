@@ -31,6 +31,7 @@ one (as before), and the emergency level lands even after the pilot took over.
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass
 
 import math
@@ -62,6 +63,7 @@ def fence_action(code: int) -> Action:
             GF_TERMINATE: Action.TERMINATE, GF_LAND: Action.LAND}.get(int(code), Action.NONE)
 
 
+@functools.lru_cache(maxsize=64)          # the thresholds are read every frame
 def decimal_of_float32(x: float) -> float:
     """The shortest decimal that rounds to the same float32 as ``x`` (0.15000000596 → 0.15).
 

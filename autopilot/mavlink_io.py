@@ -13,6 +13,7 @@ which carries the same frame bytes without a socket.
 
 from __future__ import annotations
 
+import keyword
 import logging
 import socket
 import struct
@@ -260,16 +261,12 @@ class _RecordType:
     """Record class for one message id, built from pymavlink's definition."""
 
     def __init__(self, cls):
-        import struct
         self.name = cls.msgname
         self.size = cls.unpacker.size
         self.unpack = cls.unpacker.unpack
         self.crc_extra = bytes([cls.crc_extra])
         names = list(cls.ordered_fieldnames)
         lengths = list(cls.array_lengths)
-        self.groups = [(nm, ln) for nm, ln in zip(names, lengths)]
-        self.has_arrays = any(lengths)
-        self._struct = struct
         name = self.name
 
         class Record:
@@ -286,25 +283,31 @@ class _RecordType:
 
         Record.__name__ = f"Fast_{name}"
         self.cls = Record
+        self.make = self._maker(Record, names, lengths)
 
-    def make(self, payload: bytes, src_system: int, src_component: int):
-        if len(payload) < self.size:                  # MAVLink 2 trailing-zero truncation
-            payload = payload + bytes(self.size - len(payload))
-        elif len(payload) > self.size:
-            payload = payload[:self.size]
-        values = self.unpack(payload)
-        rec = self.cls()
-        if self.has_arrays:
-            k = 0
-            for name, ln in self.groups:
-                if ln:
-                    setattr(rec, name, values[k:k + ln])
-                    k += ln
-                else:
-                    setattr(rec, name, values[k])
-                    k += 1
-        else:
-            for (name, _), v in zip(self.groups, values):
-                setattr(rec, name, v)
-        rec._src = (src_system, src_component)
-        return rec
+    def _maker(self, cls, names: list, lengths: list):
+        """``make(payload, src_system, src_component)``: the record of one payload.
+
+        Written out per message type (one line per field) and compiled once: a loop of
+        ``setattr`` over the fields cost about three times as much, for every message of
+        every frame.  MAVLink 2 trims trailing zeros, so a short payload is padded."""
+        lines = ["def make(payload, src_system, src_component):",
+                 "    n = len(payload)",
+                 "    if n < size:",
+                 "        payload = payload + bytes(size - n)",
+                 "    elif n > size:",
+                 "        payload = payload[:size]",
+                 "    v = unpack(payload)",
+                 "    rec = new(cls)"]
+        k = 0
+        for field_name, ln in zip(names, lengths):
+            value = f"v[{k}:{k + ln}]" if ln else f"v[{k}]"
+            k += ln or 1
+            if field_name.isidentifier() and not keyword.iskeyword(field_name):
+                lines.append(f"    rec.{field_name} = {value}")
+            else:
+                lines.append(f"    setattr(rec, {field_name!r}, {value})")
+        lines += ["    rec._src = (src_system, src_component)", "    return rec"]
+        scope = {"size": self.size, "unpack": self.unpack, "cls": cls, "new": object.__new__}
+        exec("\n".join(lines), scope)              # noqa: S102 - field names from the dialect
+        return scope["make"]

@@ -73,35 +73,22 @@ class FramePacker:
             raise ValueError(f"{name} has text fields: pack it with pymavlink")
         params = list(inspect.signature(getattr(self.mav, f"{name.lower()}_encode"))
                       .parameters.values())
-        defaults = tuple(p.default for p in params)
-        n_args = len(params)
         position = {p.name: i for i, p in enumerate(params)}
-        # wire order (sorted by type size, extensions last) from the argument order
-        plan = tuple((position[f], n) for f, n in zip(cls.ordered_fieldnames,
-                                                       cls.array_lengths))
-        scalars = not any(n for _, n in plan)
-        order = tuple(i for i, _ in plan)
-        pack_payload = cls.unpacker.pack
-        crc_extra = bytes([cls.crc_extra])
-        msgid = cls.id
-        frame = self._frame
-
-        def encode(*args):
-            if len(args) < n_args:
-                args = args + defaults[len(args):]
-            if scalars:
-                payload = pack_payload(*[args[i] for i in order])
-            else:
-                values = []
-                for i, n in plan:
-                    if n:
-                        values.extend(args[i])
-                    else:
-                        values.append(args[i])
-                payload = pack_payload(*values)
-            return frame(msgid, crc_extra, payload)
-        encode.__name__ = f"encode_{name.lower()}"
-        return encode
+        # the payload's values in wire order (sorted by type size, extensions last), from
+        # the arguments in the order of <name>_encode: written out per message and compiled
+        # once (a loop over the fields cost twice as much, for every message of a frame)
+        args = [f"a{i}" for i in range(len(params))]
+        signature = ", ".join(a if p.default is inspect.Parameter.empty else f"{a}=d{i}"
+                              for i, (a, p) in enumerate(zip(args, params)))
+        values = ", ".join(("*" if n else "") + args[position[f]]
+                           for f, n in zip(cls.ordered_fieldnames, cls.array_lengths))
+        scope = {"pack_payload": cls.unpacker.pack, "frame": self._frame,
+                 "crc_extra": bytes([cls.crc_extra]), "msgid": cls.id,
+                 **{f"d{i}": p.default for i, p in enumerate(params)}}
+        fn = f"encode_{name.lower()}"
+        exec(f"def {fn}({signature}):\n"                    # noqa: S102 - names from the dialect
+             f"    return frame(msgid, crc_extra, pack_payload({values}))\n", scope)
+        return scope[fn]
 
     def _frame(self, msgid: int, crc_extra: bytes, payload: bytes) -> bytes:
         mav = self.mav
