@@ -146,12 +146,14 @@ class InProcessLoop:
               initial_state: InitialState | None = None, takeoff_alt_m: float | None = None,
               hold_heading_deg: float | None = None, run_dir: Path | None = None,
               duration_s: float = math.inf, schedule=None,
-              home: tuple = DEFAULT_HOME) -> "InProcessLoop":
+              home: tuple = DEFAULT_HOME, state_dir: Path | None = None) -> "InProcessLoop":
         """The loop ``quadsitl up --lockstep`` would run for these options: the plant's
         seed is ``seed + instance`` (as the launcher passes it), the controller is designed
         on ``design_vehicle or vehicle``, an initial state starts the autopilot airborne.
         ``takeoff_alt_m`` is the autopilot's ``--takeoff``; ``schedule`` a designed one;
-        ``home`` the plant's (lat_deg, lon_deg, alt_m), its NED origin on the ground."""
+        ``home`` the plant's (lat_deg, lon_deg, alt_m), its NED origin on the ground;
+        ``state_dir`` the autopilot's ``--state-dir``: its parameters are read from there
+        at the start and kept there (without one, nothing is read or kept)."""
         from autopilot.schedule import design_schedule
         from sitl.model import load_vehicle
         from sitl.plant import Rates
@@ -168,8 +170,10 @@ class InProcessLoop:
                                  hold_heading_deg=hold_heading_deg, run_dir=run_dir)
         if schedule is None:
             schedule = design_schedule(design_vehicle or vehicle)
-        return cls(plant, server_cfg, ap_cfg, schedule,
-                   GcsConfig(instance=instance, run_dir=run_dir, persist_params=False))
+        gcs_cfg = GcsConfig(instance=instance, run_dir=run_dir,
+                            state_dir=None if state_dir is None else str(state_dir),
+                            persist_params=state_dir is not None)
+        return cls(plant, server_cfg, ap_cfg, schedule, gcs_cfg)
 
     # --- time ---------------------------------------------------------------------------------
     @property
@@ -326,6 +330,12 @@ class GroundLink:
                                    srcComponent=component_id)
         self.mav.robust_parsing = True
         self.bad_frames = 0
+        self._listeners: list = []
+
+    def add_listener(self, listener) -> None:
+        """``listener(msg)`` is called with every message this link receives, whoever
+        reads it (as :meth:`gcs_tools.link.Link.add_listener`)."""
+        self._listeners.append(listener)
 
     def send(self, msg, target_system: int | None = None) -> None:
         """Pack and send ``msg`` to the face (``target_system`` as in Link.send)."""
@@ -360,6 +370,8 @@ class GroundLink:
                 if m.get_type() == "BAD_DATA":
                     self.bad_frames += 1
                 else:
+                    for listener in self._listeners:
+                        listener(m)
                     out.append(m)
 
     def wait_vehicle(self, system_id: int | None = None, timeout: float = 30.0):

@@ -43,8 +43,12 @@ def load_initial_state(path: str | Path) -> InitialState:
         raise ConfigError(source, "<file>", f"cannot read: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
         raise ConfigError(source, "<yaml>", f"not valid YAML: {exc}") from None
-    spec = from_mapping(InitialStateFile, data or {}, source)
-    return to_initial_state(spec)
+    return initial_state_from_mapping(data or {}, source)
+
+
+def initial_state_from_mapping(data: dict, source: str = "<initial state>") -> InitialState:
+    """The state an initial-state file's mapping describes (ConfigError names a bad key)."""
+    return to_initial_state(from_mapping(InitialStateFile, data, source))
 
 
 def to_initial_state(spec: InitialStateFile) -> InitialState:

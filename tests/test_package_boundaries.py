@@ -61,6 +61,14 @@ GCS_ALLOWED = {
     "gcs_tools.campaign.spec": {
         "sitl.model": "the default vehicle file, whose numbers a dispersion may name",
     },
+    "gcs_tools.scenarios.session": {
+        # a paper scenario in process (InProcessSession) flies on gcs_tools.inprocess with
+        # the inputs quadsitl up would read
+        "sitl.initial_state": "the scenario's initial state, parsed as quadsitl plant "
+                              "--initial-state parses it",
+        "autopilot.schedule": "the gain schedule (of a design variant), as quadsitl "
+                              "autopilot --design-variant designs it",
+    },
     "gcs_tools.scenarios.report": {
         "sitl.model": "the model's frames (E123 angles) for the scenario figures",
     },

@@ -1,10 +1,13 @@
 """``quadsitl scenario``: the paper's experiments as one-command scenarios.
 
     quadsitl scenario list
-    quadsitl scenario NAME [-o DIR] [--estimator truth|ekf] [--variant V]
+    quadsitl scenario NAME [-o DIR] [--estimator truth|ekf] [--variant V] [--in-process]
     quadsitl scenario all -o DIR        # the paper's eight, then DIR/report.md
 
-Each writes its figures and ``metrics.json`` under ``DIR/NAME`` and prints the
+A paper scenario flies ``quadsitl up --lockstep`` (two processes, the path a
+ground station takes) or, with ``--in-process``, the same objects and MAVLink
+bytes in one process on simulated time: about half the wall time and a quarter
+of the CPU, and the same run repeats bit for bit.  Each writes its figures and ``metrics.json`` under ``DIR/NAME`` and prints the
 paper's claims with the paper's number, ours and whether it holds.  The exit
 status is 0 when every claim holds, 1 when one does not (it is reported, never
 tuned away), 2 for a user error.  ``turbulence`` and ``mismatch`` are not the
@@ -34,13 +37,17 @@ DESCRIPTIONS = {
 
 
 def run_one(name: str, out: Path, estimator: str, variant: str | None,
-            drop_logs: bool = False):
+            drop_logs: bool = False, in_process: bool = False):
     import shutil
 
     from .paper import SCENARIOS
     from .robustness import SCENARIOS as NOT_THE_PAPERS
     out.mkdir(parents=True, exist_ok=True)
-    result = {**SCENARIOS, **NOT_THE_PAPERS}[name](out, estimator=estimator, variant=variant)
+    if name in NOT_THE_PAPERS:           # these fly in process whatever is asked
+        result = NOT_THE_PAPERS[name](out, estimator=estimator, variant=variant)
+    else:
+        result = SCENARIOS[name](out, estimator=estimator, variant=variant,
+                                 in_process=in_process)
     result.write(out)
     if drop_logs:                    # keep figures and metrics only (docs/)
         for run_dir in out.glob("run*"):
@@ -69,7 +76,8 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
             print(f"[{bar}] {k}/{len(names)} {name} ...", flush=True)
         t0 = time.monotonic()
         try:
-            result = run_one(name, out / name, args.estimator, args.variant, args.drop_logs)
+            result = run_one(name, out / name, args.estimator, args.variant, args.drop_logs,
+                             args.in_process)
         except ScenarioError as exc:
             raise UserError(f"{name}: {exc}") from None
         results.append(result)
@@ -94,6 +102,9 @@ def register(sub) -> None:
                    help="truth: full state measured, as the paper; ekf: the simulated sensors")
     p.add_argument("--variant", choices=("extended", "no_gyro", "simple_thrust"),
                    help="plant model variant (default: the vehicle file's)")
+    p.add_argument("--in-process", action="store_true",
+                   help="fly in one process on simulated time (reproducible, faster) instead "
+                        "of quadsitl up --lockstep; turbulence and mismatch always do")
     p.add_argument("--drop-logs", action="store_true",
                    help="delete each run's logs afterwards, keep figures and metrics")
     p.set_defaults(func=_cmd_scenario)

@@ -11,7 +11,6 @@ assumed blade data as ours), it is quoted beside it.
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -19,29 +18,35 @@ from pymavlink.dialects.v20 import all as mavlink
 
 from ..mission_transfer import WireItem
 from .report import Result, e123_relative, panels, path3d
-from .session import ScenarioError, Session
+from .session import InProcessSession, ScenarioError, Session, VehicleSession
 
 HOVER_10M = {"position_ned_m": [0.0, 0.0, -10.0], "airborne": True}
 EXTENSION = "extension, not the paper's: position integral (QS_POS_INT = 1)"
 
 
-def _session(run_dir, *, pos_int: bool = False, **kw) -> Session:
+def _session(run_dir, *, pos_int: bool = False, in_process: bool = False,
+             **kw) -> VehicleSession:
     """A scenario's vehicle, flying the paper's design unless ``pos_int`` asks for the
-    position integral of the hold mode (``QS_POS_INT``, on by default for users)."""
-    return Session(run_dir, params={"QS_POS_INT": int(pos_int), "QS_MIX_PRIO": 0}, **kw)
-MANUAL_PERIOD_S = 0.02          # MANUAL_CONTROL every 20 ms of wall time
+    position integral of the hold mode (``QS_POS_INT``, on by default for users): two
+    processes (``quadsitl up --lockstep``), or the in-process loop."""
+    cls = InProcessSession if in_process else Session
+    return cls(run_dir, params={"QS_POS_INT": int(pos_int), "QS_MIX_PRIO": 0}, **kw)
+
+
+MANUAL_PERIOD_S = 0.02          # MANUAL_CONTROL every 20 ms of the session's clock
 
 
 class _Sticks:
-    """A MANUAL_CONTROL stream (every 20 ms of wall time) with the current stick values."""
+    """A MANUAL_CONTROL stream (every 20 ms of the session's clock: wall time over two
+    processes, simulated time in process) with the current stick values."""
 
-    def __init__(self, s: Session):
+    def __init__(self, s: VehicleSession):
         self.s = s
         self.x = 0.0
         self._last = 0.0
 
     def __call__(self) -> None:
-        now = time.monotonic()
+        now = self.s.clock()
         if now - self._last >= MANUAL_PERIOD_S:
             self.s.manual(x=self.x, z=500)
             self._last = now
@@ -52,13 +57,13 @@ class _Sticks:
             self.s.manual(x=x, z=500)
 
 
-def _home(s: Session) -> tuple[float, float, float]:
-    deadline = time.monotonic() + 30
+def _home(s: VehicleSession) -> tuple[float, float, float]:
+    deadline = s.clock() + 30
     s.link.send(s.link.mav.command_long_encode(s.target.system, s.target.component,
                                                mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                                                mavlink.MAVLINK_MSG_ID_HOME_POSITION,
                                                0, 0, 0, 0, 0, 0), s.target.system)
-    while time.monotonic() < deadline:
+    while s.clock() < deadline:
         s.pump(0.05)
         hp = s.latest.get("HOME_POSITION")
         if hp is not None:
@@ -76,7 +81,7 @@ def _speed_item(speed_m_s: float) -> WireItem:
                     -1.0, 0.0)
 
 
-def _fly_mission(s: Session, items, settle_s: float = 5.0, timeout_s: float = 200.0,
+def _fly_mission(s: VehicleSession, items, settle_s: float = 5.0, timeout_s: float = 200.0,
                  release: bool = False) -> float:
     """Upload, start in Mission mode, wait until the last item is reached; returns its time.
 
@@ -106,10 +111,12 @@ def _speed(log) -> np.ndarray:
 
 
 # --- §4.1 ------------------------------------------------------------------------------------
-def hover_misalignment(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
+def hover_misalignment(out: Path, estimator: str = "truth", variant: str | None = None,
+                       in_process: bool = False) -> Result:
     r = Result("hover-misalignment", "§4.1, Figs. 6-7")
     init = dict(HOVER_10M, attitude_e123_deg=[20.0, 20.0, 20.0])
-    with _session(out / "run", estimator=estimator, variant=variant, initial_state=init) as s:
+    with _session(out / "run", estimator=estimator, variant=variant, initial_state=init,
+                  in_process=in_process) as s:
         s.wait_until(8.0)
     log = s.truth()
     t = log["t_s"]
@@ -144,11 +151,10 @@ def hover_misalignment(out: Path, estimator: str = "truth", variant: str | None 
 
 # --- §4.2 ------------------------------------------------------------------------------------
 def _operator_run(run_dir: Path, estimator: str, variant: str | None,
-                  z_integral: bool = True) -> dict:
+                  z_integral: bool = True, in_process: bool = False) -> dict:
     """Cyclic stick forward (r pitched −5°) for 6 s, then released; Position mode brakes."""
-    args = [] if variant is None else [f"--design-variant={variant}"]
     with _session(run_dir, estimator=estimator, variant=variant, initial_state=HOVER_10M,
-                 autopilot_args=tuple(args)) as s:
+                  design_variant=variant, in_process=in_process) as s:
         s.set_param("MPC_MAN_TILT_MAX", 5.0)        # full stick = the paper's 5° of r
         s.set_param("COM_RC_LOSS_T", 5.0)
         if not z_integral:
@@ -167,9 +173,10 @@ def _operator_run(run_dir: Path, estimator: str, variant: str | None,
     return {"truth": s.truth(), "control": s.control(), "t0": t0}
 
 
-def operator_forward(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
+def operator_forward(out: Path, estimator: str = "truth", variant: str | None = None,
+                     in_process: bool = False) -> Result:
     r = Result("operator-forward", "§4.2, Figs. 8-9")
-    run = _operator_run(out / "run", estimator, variant)
+    run = _operator_run(out / "run", estimator, variant, in_process=in_process)
     log, t0 = run["truth"], run["t0"]
     t = log["t_s"] - t0
     x0, z0 = np.interp(0.0, t, log["p_n_m"]), np.interp(0.0, t, log["p_d_m"])
@@ -203,7 +210,8 @@ def operator_forward(out: Path, estimator: str = "truth", variant: str | None = 
             m["final_speed_m_s"] < 0.05)
     # Without the z integral (the paper's first design): the height error stays.
     try:
-        noint = _operator_run(out / "run_no_z_integral", estimator, variant, z_integral=False)
+        noint = _operator_run(out / "run_no_z_integral", estimator, variant, z_integral=False,
+                              in_process=in_process)
     except ScenarioError as exc:
         r.claim("without the z integral Z rises ≈0.1 m", "≈0.1 m", "not run", False, str(exc))
     else:
@@ -243,9 +251,9 @@ def _profile_items(home) -> list:
 
 
 def _profile_run(run_dir: Path, estimator: str, variant, gust: dict | None = None,
-                 pos_int: bool = False) -> dict:
+                 pos_int: bool = False, in_process: bool = False) -> dict:
     with _session(run_dir, estimator=estimator, variant=variant, initial_state=HOVER_10M,
-                  pos_int=pos_int) as s:
+                  pos_int=pos_int, in_process=in_process) as s:
         s.wait_until(1.0)
         home = _home(s)
         held = False
@@ -300,9 +308,10 @@ def _profile_claims(r: Result, log, ctl, tag: str = "") -> None:
                 f"the stop {final_err:.2f} m short (no position integral in automatic mode)")
 
 
-def automatic_profile(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
+def automatic_profile(out: Path, estimator: str = "truth", variant: str | None = None,
+                      in_process: bool = False) -> Result:
     r = Result("automatic-profile", "§4.3, Figs. 10-11")
-    run = _profile_run(out / "run", estimator, variant)
+    run = _profile_run(out / "run", estimator, variant, in_process=in_process)
     log, ctl = run["truth"], run["control"]
     _profile_claims(r, log, ctl)
     t = log["t_s"]
@@ -326,12 +335,13 @@ def automatic_profile(out: Path, estimator: str = "truth", variant: str | None =
 
 
 # --- Fig. 12 ---------------------------------------------------------------------------------
-def spiral(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
+def spiral(out: Path, estimator: str = "truth", variant: str | None = None,
+           in_process: bool = False) -> Result:
     """Six straight legs per turn, r yawed 60° at each corner, one working point (1 m/s)."""
     r = Result("spiral", "Fig. 12")
     radius, turns, climb_per_leg, speed = 4.0, 2, 0.5, 1.0
     with _session(out / "run", estimator=estimator, variant=variant,
-                 initial_state=HOVER_10M) as s:
+                  initial_state=HOVER_10M, in_process=in_process) as s:
         s.wait_until(1.0)
         home = _home(s)
         items = [_speed_item(speed)]
@@ -386,10 +396,11 @@ def spiral(out: Path, estimator: str = "truth", variant: str | None = None) -> R
 
 
 # --- §4.4 ------------------------------------------------------------------------------------
-def actuators(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
+def actuators(out: Path, estimator: str = "truth", variant: str | None = None,
+              in_process: bool = False) -> Result:
     """Fig. 13 on the §4.3 flight: voltages, speeds, currents, power steady after transients."""
     r = Result("actuators", "§4.4, Fig. 13")
-    run = _profile_run(out / "run", estimator, variant)
+    run = _profile_run(out / "run", estimator, variant, in_process=in_process)
     log, ctl = run["truth"], run["control"]
     t = log["t_s"]
     x = log["p_n_m"]
@@ -419,10 +430,11 @@ def actuators(out: Path, estimator: str = "truth", variant: str | None = None) -
     return r
 
 
-def model_comparison(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
+def model_comparison(out: Path, estimator: str = "truth", variant: str | None = None,
+                     in_process: bool = False) -> Result:
     """Fig. 14: the operator manoeuvre on the three models, each designed with the same Q, R."""
     r = Result("model-comparison", "§4.4, Fig. 14")
-    runs = {v: _operator_run(out / f"run_{v}", estimator, v)
+    runs = {v: _operator_run(out / f"run_{v}", estimator, v, in_process=in_process)
             for v in ("extended", "no_gyro", "simple_thrust")}
     curves = {}
     for v, run in runs.items():
@@ -460,10 +472,11 @@ def _gust_from_components(north: float, east: float, rise_s: float) -> dict:
             "SIM_GUST_HOLD": 1e4, "SIM_GUST_REL": 0.0}
 
 
-def _gust_hover_run(run_dir: Path, estimator: str, variant, pos_int: bool):
+def _gust_hover_run(run_dir: Path, estimator: str, variant, pos_int: bool,
+                    in_process: bool = False):
     """The held Fig. 15 gust in hover: the truth log from 2 s before the gust to 15 s after."""
     with _session(run_dir, estimator=estimator, variant=variant, initial_state=HOVER_10M,
-                  pos_int=pos_int) as s:
+                  pos_int=pos_int, in_process=in_process) as s:
         # held while the gust is set up, so it starts on an exact frame however fast the
         # lockstep pair runs: on the second after the hold, which the figure calls 2 s.
         # Not before the simulation runs: a plant's first start after an install compiles
@@ -481,10 +494,13 @@ def _gust_hover_run(run_dir: Path, estimator: str, variant, pos_int: bool):
     return full[keep], t_gust
 
 
-def gust_hover(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
+def gust_hover(out: Path, estimator: str = "truth", variant: str | None = None,
+               in_process: bool = False) -> Result:
     r = Result("gust-hover", "§4.5, Fig. 15")
-    log, t_gust = _gust_hover_run(out / "run", estimator, variant, pos_int=False)
-    ext, _ = _gust_hover_run(out / "run-posint", estimator, variant, pos_int=True)
+    log, t_gust = _gust_hover_run(out / "run", estimator, variant, pos_int=False,
+                                  in_process=in_process)
+    ext, _ = _gust_hover_run(out / "run-posint", estimator, variant, pos_int=True,
+                             in_process=in_process)
     t = log["t_s"] - (t_gust - 2.0)
     horiz = np.hypot(log["p_n_m"], log["p_e_m"])
     dz = log["p_d_m"] + 10.0
@@ -529,11 +545,13 @@ def gust_hover(out: Path, estimator: str = "truth", variant: str | None = None) 
     return r
 
 
-def gust_trajectory(out: Path, estimator: str = "truth", variant: str | None = None) -> Result:
+def gust_trajectory(out: Path, estimator: str = "truth", variant: str | None = None,
+                    in_process: bool = False) -> Result:
     r = Result("gust-trajectory", "§4.5, Fig. 16")
     gust = _gust_from_components(-4.0, 0.0, 5.0)      # against the northward motion, 2 × 2 m/s
-    run = _profile_run(out / "run", estimator, variant, gust=gust)
-    ext = _profile_run(out / "run-posint", estimator, variant, gust=gust, pos_int=True)
+    run = _profile_run(out / "run", estimator, variant, gust=gust, in_process=in_process)
+    ext = _profile_run(out / "run-posint", estimator, variant, gust=gust, pos_int=True,
+                       in_process=in_process)
     log, ctl = run["truth"], run["control"]
     _profile_claims(r, log, ctl, tag=" against the gust")
     r.metrics["gust_north_m_s"] = float(np.min(log["wind_n_m_s"]))

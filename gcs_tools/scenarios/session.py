@@ -1,10 +1,25 @@
-"""A scenario's SITL: ``quadsitl up --lockstep`` as a real process, flown through MAVLink only.
+"""A scenario's vehicle, flown through MAVLink only: as two processes, or in one.
 
-The scenario talks to the vehicle like any user script: pymavlink frames on
-the autopilot's API port (14540+i), the plant's SIM_* parameters through the
-autopilot's routing (component 25), modes by PX4's custom_mode.  Time is the
-vehicle's: ``time_boot_ms`` of its telemetry, which is the plant's simulated
-clock.
+:class:`Session` starts ``quadsitl up --lockstep`` as real processes and talks
+to the vehicle like any user script: pymavlink frames on the autopilot's API
+port (14540+i), the plant's SIM_* parameters through the autopilot's routing
+(component 25), modes by PX4's custom_mode.  Time is the vehicle's:
+``time_boot_ms`` of its telemetry, which is the plant's simulated clock.
+
+:class:`InProcessSession` flies the same script on the in-process loop
+(:class:`gcs_tools.inprocess.InProcessLoop`): the same plant, autopilot and
+face objects, the same MAVLink bytes, through memory.  The simulation moves only
+when the script waits (:meth:`~InProcessSession.pump`,
+:meth:`~InProcessSession.wait_until`), by the simulated time it waits, and a
+script's own cadence (a stick stream every 20 ms) is kept on the session's
+:meth:`clock`, so a run is a function of its seed and script alone, and
+repeats bit for bit.  Over two processes the script runs beside a simulation
+paced by the machine, so its inputs land on whatever frame the wall clock
+gives.
+
+Both share what a script does on the link (:class:`VehicleSession`): commands,
+modes, parameters, the plant's exact holds (``SIM_PAUSE_AT``), sticks,
+missions and the logs.
 """
 
 from __future__ import annotations
@@ -22,8 +37,8 @@ import yaml
 from pymavlink.dialects.v20 import all as mavlink
 
 from ..link import Link
-from ..vehicle import Target, run_command, set_mode_command
 from ..testing import InstanceLease, write_starting_params
+from ..vehicle import Target, run_command, set_mode_command
 
 PLANT_COMPONENT = 25
 READY_TIMEOUT_S = 300.0
@@ -33,92 +48,27 @@ class ScenarioError(RuntimeError):
     """The scenario could not be flown (the vehicle refused, a process died, a timeout)."""
 
 
-class Session:
-    """Plant + autopilot for one run, and a MAVLink link to the autopilot."""
+class VehicleSession:
+    """What a scenario does on the vehicle's link, whichever way the vehicle runs.
 
-    def __init__(self, run_dir: Path, *, estimator: str = "truth", variant: str | None = None,
-                 initial_state: dict | None = None, speed: float | None = None,
-                 seed: int = 0, hold_heading_deg: float | None = 0.0,
-                 autopilot_args: tuple = (), params: dict | None = None):
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        # an instance of its own, locked while the session runs (parallel sessions and
-        # test workers never share ports)
-        self._lease = InstanceLease()
-        self.instance = self._lease.instance
-        argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--estimator",
-                estimator, "--run-dir", str(self.run_dir), "--instance", str(self.instance),
-                "--seed", str(seed)]
-        if speed:
-            argv += ["--speed", str(speed)]
-        if variant:
-            argv += ["--variant", variant]
-        if initial_state is not None:
-            path = self.run_dir / "initial_state.yaml"
-            path.write_text(yaml.safe_dump(initial_state))
-            argv += ["--initial-state", str(path)]
-            if hold_heading_deg is not None:
-                argv += ["--autopilot-arg=--hold-heading", f"--autopilot-arg={hold_heading_deg}"]
-        # parameters this run sets must not persist into the next one (they persist per
-        # instance): a state directory of the run's own, holding the run's own
-        # starting values, so they act from the first frame
-        state = self.run_dir / "state"
-        if params:
-            write_starting_params(state, self.instance, params)
-        for a in (f"--state-dir={state}", *autopilot_args):
-            argv.append(f"--autopilot-arg={a}")
-        # the speed factor also paces lockstep (the plant's --speed); pass it through `up`
-        self.argv = argv
-        self.proc = None
-        self.link = None
-        self.target = None
-        self.t_s = 0.0                      # latest vehicle time seen
-        self.latest: dict = {}
+    A subclass provides ``link`` (:class:`gcs_tools.link.Link` or the in-process
+    loop's :class:`~gcs_tools.inprocess.GroundLink`: ``send``, ``recv``, ``mav``,
+    ``clock``), ``target``, ``run_dir``, and :meth:`pump` and :meth:`wait_until`
+    on its own time."""
 
-    # --- lifetime ---------------------------------------------------------------------------
-    def __enter__(self) -> "Session":
-        repo = str(Path(__file__).resolve().parents[2])
-        env = dict(os.environ, PYTHONPATH=repo + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        self.out = open(self.run_dir / "up.log", "w")
-        self.proc = subprocess.Popen(self.argv, stdout=self.out, stderr=subprocess.STDOUT,
-                                     env=env)
-        ready = self.run_dir / "ready-autopilot"
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while not ready.exists():
-            if self.proc.poll() is not None:
-                raise ScenarioError(f"quadsitl up exited: {self._tail()}")
-            if time.monotonic() > deadline:
-                raise ScenarioError("the simulator was not ready in time")
-            time.sleep(0.05)
-        self.link = Link(f"udpin:127.0.0.1:{14540 + self.instance}")
-        hb = self.link.wait_vehicle(1 + self.instance, 60.0)
-        if hb is None:
-            raise ScenarioError("no heartbeat from the autopilot on its API port")
-        self.target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
-        return self
+    link = None
+    target: Target | None = None
+    run_dir: Path
 
-    def __exit__(self, *exc) -> None:
-        if self.link is not None:
-            self.link.close()
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(30)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.out.close()
-        self._lease.release()
+    def __init__(self):
+        self.t_s = 0.0                      # the vehicle's time, as far as the script knows
+        self.latest: dict = {}              # the newest message of each type
 
-    def _tail(self) -> str:
-        try:
-            return (self.run_dir / "up.log").read_text()[-1500:]
-        except OSError:
-            return ""
+    def clock(self) -> float:
+        """The script's clock: what its own time-outs and cadences count in."""
+        return self.link.clock()
 
-    # --- messages -----------------------------------------------------------------------------
-    def pump(self, timeout: float = 0.02) -> list:
-        msgs = self.link.recv(timeout)
+    def _note(self, msgs) -> None:
         for m in msgs:
             if m.get_srcSystem() != self.target.system:
                 continue
@@ -127,20 +77,20 @@ class Session:
             tb = getattr(m, "time_boot_ms", None)
             if tb is not None and m.get_srcComponent() == self.target.component:
                 self.t_s = max(self.t_s, tb * 1e-3)
-        if self.proc.poll() is not None:
-            raise ScenarioError(f"the simulator stopped: {self._tail()}")
-        return msgs
+
+    def pump(self, timeout: float = 0.02) -> list:
+        raise NotImplementedError
 
     def wait_until(self, t_s: float, every=None, wall_timeout: float = 600.0) -> None:
-        """Pump messages until the vehicle's clock reaches ``t_s``; call ``every()`` between."""
-        deadline = time.monotonic() + wall_timeout
-        while self.t_s < t_s:
-            self.pump(0.02)
-            if every is not None:
-                every()
-            if time.monotonic() > deadline:
-                raise ScenarioError(f"vehicle clock stuck at {self.t_s:.2f} s")
+        raise NotImplementedError
 
+    def _connect(self) -> None:
+        hb = self.link.wait_vehicle(1 + self.instance, 60.0)
+        if hb is None:
+            raise ScenarioError("no heartbeat from the autopilot on its API port")
+        self.target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
+
+    # --- commands and parameters ----------------------------------------------------------
     def command(self, command: int, *params) -> None:
         cmd = run_command(self.link, self.target, command, params)
         if not cmd.accepted:
@@ -159,8 +109,8 @@ class Session:
                                    mavlink.MAV_PARAM_TYPE_REAL32)
         for _ in range(5):
             self.link.send(msg, self.target.system)
-            deadline = time.monotonic() + 1.0
-            while time.monotonic() < deadline:
+            deadline = self.clock() + 1.0
+            while self.clock() < deadline:
                 for m in self.link.recv(0.1):
                     if (m.get_type() == "PARAM_VALUE" and m.get_srcComponent() == comp
                             and m.param_id.rstrip("\x00") == name):
@@ -179,8 +129,8 @@ class Session:
         msg = self.link.mav.param_request_read_encode(self.target.system, comp, name.encode(), -1)
         for _ in range(10):
             self.link.send(msg, self.target.system)
-            deadline = time.monotonic() + 0.5
-            while time.monotonic() < deadline:
+            deadline = self.clock() + 0.5
+            while self.clock() < deadline:
                 for m in self.link.recv(0.05):
                     if (m.get_type() == "PARAM_VALUE" and m.get_srcComponent() == comp
                             and m.param_id.rstrip("\x00") == name):
@@ -234,3 +184,188 @@ class Session:
 
     def control(self) -> np.ndarray:
         return np.load(self.run_dir / "control.npy")
+
+
+class Session(VehicleSession):
+    """Plant + autopilot as ``quadsitl up --lockstep`` (two processes), and a MAVLink
+    link to the autopilot."""
+
+    def __init__(self, run_dir: Path, *, estimator: str = "truth", variant: str | None = None,
+                 initial_state: dict | None = None, speed: float | None = None,
+                 seed: int = 0, hold_heading_deg: float | None = 0.0,
+                 autopilot_args: tuple = (), params: dict | None = None,
+                 design_variant: str | None = None):
+        super().__init__()
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        # an instance of its own, locked while the session runs (parallel sessions and
+        # test workers never share ports)
+        self._lease = InstanceLease()
+        self.instance = self._lease.instance
+        argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--estimator",
+                estimator, "--run-dir", str(self.run_dir), "--instance", str(self.instance),
+                "--seed", str(seed)]
+        if speed:
+            argv += ["--speed", str(speed)]
+        if variant:
+            argv += ["--variant", variant]
+        if initial_state is not None:
+            path = self.run_dir / "initial_state.yaml"
+            path.write_text(yaml.safe_dump(initial_state))
+            argv += ["--initial-state", str(path)]
+            if hold_heading_deg is not None:
+                argv += ["--autopilot-arg=--hold-heading", f"--autopilot-arg={hold_heading_deg}"]
+        # parameters this run sets must not persist into the next one (they persist per
+        # instance): a state directory of the run's own, holding the run's own
+        # starting values, so they act from the first frame
+        state = self.run_dir / "state"
+        if params:
+            write_starting_params(state, self.instance, params)
+        if design_variant:
+            autopilot_args = (f"--design-variant={design_variant}", *autopilot_args)
+        for a in (f"--state-dir={state}", *autopilot_args):
+            argv.append(f"--autopilot-arg={a}")
+        # the speed factor also paces lockstep (the plant's --speed); pass it through `up`
+        self.argv = argv
+        self.proc = None
+
+    # --- lifetime ---------------------------------------------------------------------------
+    def __enter__(self) -> "Session":
+        repo = str(Path(__file__).resolve().parents[2])
+        env = dict(os.environ, PYTHONPATH=repo + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        self.out = open(self.run_dir / "up.log", "w")
+        self.proc = subprocess.Popen(self.argv, stdout=self.out, stderr=subprocess.STDOUT,
+                                     env=env)
+        ready = self.run_dir / "ready-autopilot"
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not ready.exists():
+            if self.proc.poll() is not None:
+                raise ScenarioError(f"quadsitl up exited: {self._tail()}")
+            if time.monotonic() > deadline:
+                raise ScenarioError("the simulator was not ready in time")
+            time.sleep(0.05)
+        self.link = Link(f"udpin:127.0.0.1:{14540 + self.instance}")
+        self._connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.link is not None:
+            self.link.close()
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.out.close()
+        self._lease.release()
+
+    def _tail(self) -> str:
+        try:
+            return (self.run_dir / "up.log").read_text()[-1500:]
+        except OSError:
+            return ""
+
+    # --- messages -----------------------------------------------------------------------------
+    def pump(self, timeout: float = 0.02) -> list:
+        """What arrives within ``timeout`` s of wall time (the simulation runs meanwhile)."""
+        msgs = self.link.recv(timeout)
+        self._note(msgs)
+        if self.proc.poll() is not None:
+            raise ScenarioError(f"the simulator stopped: {self._tail()}")
+        return msgs
+
+    def wait_until(self, t_s: float, every=None, wall_timeout: float = 600.0) -> None:
+        """Pump messages until the vehicle's clock reaches ``t_s``; call ``every()`` between."""
+        deadline = time.monotonic() + wall_timeout
+        while self.t_s < t_s:
+            self.pump(0.02)
+            if every is not None:
+                every()
+            if time.monotonic() > deadline:
+                raise ScenarioError(f"vehicle clock stuck at {self.t_s:.2f} s")
+
+
+class InProcessSession(VehicleSession):
+    """The same vehicle and script on the in-process loop: one process, simulated time.
+
+    The options are :class:`Session`'s, on instance 0 (the loop binds no port), so the
+    plant's seed is ``seed`` itself (``quadsitl up`` passes ``seed + instance``).
+    ``speed`` and ``autopilot_args`` are the processes' and refused here."""
+
+    instance = 0
+    STEP_S = 0.02                           # how far wait_until runs between ``every()``
+
+    def __init__(self, run_dir: Path, *, estimator: str = "truth", variant: str | None = None,
+                 initial_state: dict | None = None, speed: float | None = None,
+                 seed: int = 0, hold_heading_deg: float | None = 0.0,
+                 autopilot_args: tuple = (), params: dict | None = None,
+                 design_variant: str | None = None):
+        super().__init__()
+        if speed:
+            raise ValueError("an in-process session has no wall-clock pacing (speed)")
+        if autopilot_args:
+            raise ValueError(f"autopilot arguments {autopilot_args!r} are the process's")
+        from sitl.initial_state import initial_state_from_mapping
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._options = dict(seed=seed, estimator=estimator, variant=variant, run_dir=self.run_dir,
+                             state_dir=self.run_dir / "state")
+        self._design_variant = design_variant
+        if initial_state is not None:
+            self._options.update(initial_state=initial_state_from_mapping(initial_state),
+                                 hold_heading_deg=hold_heading_deg)
+        if params:
+            write_starting_params(self._options["state_dir"], self.instance, params)
+        self.loop = None
+
+    def __enter__(self) -> "InProcessSession":
+        from autopilot.schedule import design_schedule
+        from ..inprocess import InProcessLoop
+        schedule = design_schedule(variant=self._design_variant)
+        self.loop = InProcessLoop.build(schedule=schedule, **self._options)
+        self.link = self.loop.ground()
+        self._connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.loop is not None:
+            self.loop.close()
+
+    def _run(self, t_s: float) -> None:
+        self.loop.run_to(t_s)
+        self.t_s = max(self.t_s, self.loop.time_s)
+
+    def pump(self, timeout: float = 0.02) -> list:
+        """Run ``timeout`` s of simulated time (none while the plant is held, when the
+        script's clock moves on instead), then what the vehicle sent meanwhile."""
+        if self.loop.server.held():
+            msgs = self.link.recv(timeout)
+        else:
+            self._run(self.loop.time_s + timeout)
+            msgs = self.link.recv(0.0)
+        self._note(msgs)
+        return msgs
+
+    def run_to(self, t_s: float, keep_alive=None) -> None:
+        """Let the held simulation run to exactly ``t_s`` and hold it there (the plant's
+        SIM_PAUSE_AT, as over two processes); ``keep_alive()`` each :attr:`STEP_S`."""
+        self.set_sim("SIM_PAUSE_AT", t_s)
+        while not (self.loop.server.held() and self.loop.time_s >= t_s - 1e-9):
+            if self.loop.time_s > t_s + 1.0:
+                raise ScenarioError(f"the simulation ran past {t_s} s without holding")
+            if keep_alive is not None:
+                keep_alive()
+            self.pump(self.STEP_S)
+
+    def wait_until(self, t_s: float, every=None, wall_timeout: float = 600.0) -> None:
+        """Run to the simulated ``t_s``, calling ``every()`` each :attr:`STEP_S` of it."""
+        while self.t_s < t_s - 1e-9:            # the plant's clock counts whole µs
+            if self.loop.server.held():
+                raise ScenarioError(f"the simulation is held at {self.loop.time_s:.3f} s "
+                                    f"(SIM_PAUSE_AT), short of {t_s:.3f} s")
+            self._run(min(t_s, self.loop.time_s + self.STEP_S))
+            self._note(self.link.recv(0.0))
+            if every is not None:
+                every()

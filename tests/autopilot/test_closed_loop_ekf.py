@@ -1,6 +1,8 @@
 """Closed loop on the simulated sensors (issue 4): the EKF against the plant's truth.
 
-Plant and autopilot as two processes in lockstep; the vehicle starts on the
+Plant and autopilot in one process (a scenario's :class:`InProcessSession`: the
+objects and MAVLink bytes of ``quadsitl up --lockstep``, on simulated time, so
+a seed is one flight); the vehicle starts on the
 ground (an estimator cannot be converged in mid-air), takes off, flies a 2 m/s
 leg and hovers, driven through MAVLink only.  Bounds follow the sensor figures
 of docs/model.md §9: GPS white noise 0.3 m and a Gauss-Markov wander of 0.5 m (1σ,
@@ -17,14 +19,14 @@ import pytest
 from pymavlink.dialects.v20 import all as mavlink
 
 from gcs_tools.scenarios.paper import _home, _ned_to_item, _speed_item
-from gcs_tools.scenarios.session import Session
+from gcs_tools.scenarios.session import InProcessSession, VehicleSession
 from sitl.model.frames import dcm_from_quat
 
 
 @pytest.fixture(scope="module")
 def ekf_flight(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("ekf_flight")
-    with Session(run_dir, estimator="ekf", seed=3) as s:
+    with InProcessSession(run_dir, estimator="ekf", seed=3) as s:
         home = _home(s)
         items = [_ned_to_item(home, 0.0, 0.0, 5.0, command=mavlink.MAV_CMD_NAV_TAKEOFF),
                  _speed_item(2.0), _ned_to_item(home, 30.0, 0.0, 5.0, p2=0.5)]
@@ -108,15 +110,14 @@ def test_ekf_hover_holds_the_spot_and_the_voltages_settle(ekf_flight):
 # white noise (1.5 Pa, 0.13 m, filtered): 1σ ≈ 0.0087·√t, 0.10 m at 2 min and 0.14 m at
 # the end of this 4.5-min run.  The bounds are the issue's goals: 0.5 m max is 3.5σ of the
 # drift at the end, 0.3 m RMS 2σ, 0.2 m on the ground at 2 min 2σ.
-# Wall time: about 270 s of simulated time in lockstep; measured 6 min (2 cores, load 12)
-# and 1.5 min (load 6) for the fixture.
+# About 270 s of simulated time; in process a CPU core flies it in about half a minute.
 
 GROUND_S = 120.0
 HEIGHT_MSGS = ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ALTITUDE", "VFR_HUD",
                "HOME_POSITION")
 
 
-def _recorder(s: Session, out: list):
+def _recorder(s: VehicleSession, out: list):
     """Every height message the link receives, with the vehicle time it arrived at: also
     those a command's wait for its ACK reads (HOME_POSITION goes out in the turn that
     arms, right beside the ACK)."""
@@ -126,7 +127,7 @@ def _recorder(s: Session, out: list):
     s.link.add_listener(listen)
 
 
-def _fly_until(s: Session, until_s: float, done=None) -> None:
+def _fly_until(s: VehicleSession, until_s: float, done=None) -> None:
     while s.t_s < until_s:
         for m in s.pump(0.05):
             if done is not None and done(m):
@@ -137,7 +138,7 @@ def _fly_until(s: Session, until_s: float, done=None) -> None:
 def ekf_climbs(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("ekf_climbs")
     msgs: list = []
-    with Session(run_dir, estimator="ekf", seed=1) as s:
+    with InProcessSession(run_dir, estimator="ekf", seed=1) as s:
         _recorder(s, msgs)
         _fly_until(s, GROUND_S)
         home = _home(s)

@@ -1,8 +1,11 @@
-"""The paper's experiments (issue 8): each scenario on the real two-process SITL.
+"""The paper's experiments (issue 8): each scenario flown through MAVLink only.
 
-Every scenario starts ``quadsitl up --lockstep`` and flies through MAVLink only;
-these tests assert each of the paper's claims with the tolerance the scenario
-states (gcs_tools/scenarios/paper.py).  A claim that does not hold on our model
+The claims are checked on the in-process loop (``quadsitl scenario --in-process``:
+the plant, autopilot and face objects and their MAVLink bytes in one process,
+reproducible bit for bit); that it is the two-process SITL's flight is shown by
+``test_in_process_flies_what_two_processes_fly``, which flies hover-misalignment
+both ways, and by ``tests/inprocess``.  These tests assert each of the paper's
+claims with the tolerance the scenario states (gcs_tools/scenarios/paper.py).  A claim that does not hold on our model
 is marked as such here, with the reason, and is never tuned away: the strict
 xfail turns red the day it starts to hold.
 """
@@ -11,6 +14,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from gcs_tools.scenarios import run_one
@@ -22,9 +26,9 @@ def _claims(result) -> dict:
     return {c.text: c for c in result.claims}
 
 
-def _run(tmp_path_factory, name):
+def _run(tmp_path_factory, name, in_process=True):
     out = tmp_path_factory.mktemp(name.replace("-", "_"))
-    result = run_one(name, out, "truth", None)
+    result = run_one(name, out, "truth", None, in_process=in_process)
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["scenario"] == name and len(doc["claims"]) == len(result.claims)
     for fig in result.figures:
@@ -40,12 +44,40 @@ def assert_holds(result, *texts):
         assert c.holds, f"{result.name}: {c.text}: paper {c.paper}; ours {c.ours}"
 
 
-def test_hover_misalignment(tmp_path_factory):
-    r = _run(tmp_path_factory, "hover-misalignment")
+# the sensors' columns: the plant's seed is the session's plus its instance, and the
+# two-process session leases whichever instance is free, so their noise differs; the
+# truth estimator reads none of them
+SENSORS = ("accel_", "gyro_", "mag_", "baro_", "gps_")
+
+
+@pytest.mark.parametrize("in_process", [True, False], ids=["in-process", "two-processes"])
+def test_hover_misalignment(tmp_path_factory, in_process):
+    r = _run(tmp_path_factory, "hover-misalignment", in_process)
     assert_holds(r, "attitude stabilized (within 1°)", "position stabilized, spot held at 6 s",
                  "largest excursion during recovery")
     assert r.metrics["attitude_within_1deg_s"] <= 2.0
     assert r.metrics["distance_at_6s_m"] < 0.05
+
+
+def test_in_process_flies_what_two_processes_fly(tmp_path_factory):
+    """hover-misalignment has no input after its start, so its flight does not depend on
+    when the script's messages land: the in-process loop's truth is the two-process
+    SITL's, bit for bit, over the scenario's 8 s (the processes' log runs on a little
+    while the session closes).  Flown twice in process, it is the same run."""
+    logs = []
+    for k, in_process in enumerate((True, False, True)):
+        out = tmp_path_factory.mktemp(f"misalignment_{k}")
+        run_one("hover-misalignment", out, "truth", None, in_process=in_process)
+        logs.append(np.load(out / "run" / "truth.npy"))
+    inproc, procs, again = logs
+    assert inproc.tobytes() == again.tobytes()
+    assert inproc["t_s"][-1] > 7.9 and len(procs) >= len(inproc)     # 8 s, a row every 20 ms
+    n = len(inproc)
+    assert np.array_equal(inproc["t_s"], procs["t_s"][:n])
+    compared = [c for c in inproc.dtype.names if not c.startswith(SENSORS)]
+    assert len(compared) > 40                   # state, rotors, voltages, currents, wind
+    for name in compared:
+        assert np.array_equal(inproc[name], procs[name][:n]), name
 
 
 def test_operator_forward(tmp_path_factory):
