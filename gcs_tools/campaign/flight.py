@@ -219,6 +219,25 @@ def _fly_mission(flight: dict, vehicle, design, plant_seed: int, run_dir: Path) 
             raise RuntimeError(f"the flight stopped early: {end}")
 
 
+def failsafes_announced(tlog: Path) -> list[str]:
+    """The failsafes the vehicle announced in the run, in order: its STATUSTEXTs that begin
+    "Failsafe" in the telemetry log its ground-station face kept (gcs.tlog), as a user
+    reading that log sees them."""
+    from pymavlink import mavutil
+    conn = mavutil.mavlink_connection(str(tlog), dialect="all")
+    out = []
+    try:
+        while True:
+            m = conn.recv_match(type="STATUSTEXT")
+            if m is None:
+                return out
+            if (m.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
+                    and m.text.startswith("Failsafe")):
+                out.append(m.text)
+    finally:
+        conn.close()
+
+
 SETTLED_M = 0.05                 # settling_time_s: within this of the final offset
 TRACK_EVERY = 10                 # the row's track: every 10th truth row (50 Hz -> 5 Hz)
 
@@ -317,10 +336,12 @@ def run_one(raw_spec: dict, index: int, keep_dir: str | None = None) -> dict:
             run_dir.mkdir(parents=True, exist_ok=True)
             truth = fly(spec, values, seed, run_dir)
             control = np.load(run_dir / "control.npy")
+            announced = failsafes_announced(run_dir / "gcs.tlog")
         else:
             with tempfile.TemporaryDirectory(prefix="quadsitl-run-") as tmp:
                 truth = fly(spec, values, seed, Path(tmp))
                 control = np.load(Path(tmp) / "control.npy")
+                announced = failsafes_announced(Path(tmp) / "gcs.tlog")
         row["truth_sha256"] = hashlib.sha256(truth.tobytes()).hexdigest()
         if spec.flight["base"] == "mission":
             m = mission_metrics(truth, control)
@@ -329,7 +350,9 @@ def run_one(raw_spec: dict, index: int, keep_dir: str | None = None) -> dict:
             gust = {**spec.flight, **values}
             m = metrics(truth, settle_from_s=gust["gust_start_s"] + gust["gust_rise_s"])
             target = SPOT_NED_M
+        m["failsafes"] = len(announced)
         row.update(m)
+        row["first_failsafe"] = announced[0] if announced else ""
         row["passed"] = spec.passed(m)
         row.update(track(truth, target))
     except Exception as exc:                   # noqa: BLE001 - a failed run is a row, not a stop

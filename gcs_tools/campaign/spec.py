@@ -94,6 +94,9 @@ METRICS = {
     "touchdown_e_m": "east of the first ground contact (NaN: none)",
     "settling_time_s": "from the gust's full strength until the horizontal offset stays "
                        "within 5 cm of its value at the end (0: it never left it)",
+    "failsafes": "how many failsafes the vehicle announced (its STATUSTEXTs \"Failsafe: "
+                 "...\" in the run's gcs.tlog; the row's first_failsafe is the first one's "
+                 "text)",
 }
 BOOLEAN_METRICS = ("crashed", "mission_completed")
 DEFAULT_FLIGHT = {

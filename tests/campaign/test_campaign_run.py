@@ -230,3 +230,20 @@ def test_a_mission_file_as_the_base_flight(tmp_path):
         with pytest.raises(SpecError) as info:
             spec_from_mapping({"campaign": {"seed": 1, "runs": 1}, "flight": flight}, "m.yaml")
         assert info.value.key == key, str(info.value)
+
+
+def test_a_failsafe_the_vehicle_announced_is_counted_and_named():
+    """``failsafes`` counts the vehicle's "Failsafe: ..." STATUSTEXTs in the run's gcs.tlog.
+    A battery that starts at 10 % (below BAT_LOW_THR, 15 %) is announced as low once the
+    first battery report arrives; a full one gives none, and a pass criterion can ask for
+    none."""
+    raw = tiny(1, **{"vehicle.battery.initial_soc": {"grid": [1.0, 0.1]}})
+    raw["metrics"] = ["failsafes", "crashed"]
+    raw["pass"] = {"failsafes": {"max": 0}}
+    full, low = run_one(raw, 0), run_one(raw, 1)
+    assert full["status"] == low["status"] == "ok", (full["error"], low["error"])
+    assert full["d.vehicle.battery.initial_soc"] == 1.0
+    assert low["d.vehicle.battery.initial_soc"] == 0.1
+    assert full["failsafes"] == 0 and full["first_failsafe"] == "" and full["passed"]
+    assert low["failsafes"] >= 1 and not low["passed"]
+    assert low["first_failsafe"].startswith("Failsafe: battery low"), low["first_failsafe"]
