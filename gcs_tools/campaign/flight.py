@@ -40,7 +40,8 @@ log = logging.getLogger(__name__)
 PLANT_COMPONENT = 25
 HOVER_10M = {"position_ned_m": [0.0, 0.0, -10.0], "airborne": True}
 SPOT_NED_M = np.array([0.0, 0.0, -10.0])
-_SCHEDULES: dict = {}               # design vehicle -> gain schedule, once per worker process
+_SCHEDULES: dict = {}               # design vehicle's content -> gain schedule, per worker
+SCHEDULES_KEPT = 4                  # schedules a worker keeps (the nominal, a few dispersed)
 
 
 def run_seed(campaign_seed: int, index: int) -> int:
@@ -71,9 +72,17 @@ def draws(spec: CampaignSpec, seed: int, index: int = 0) -> dict:
 
 
 def _schedule(design_vehicle):
+    """The design vehicle's gain schedule, kept per worker process by the file's content:
+    a nominal design is designed (or loaded) once; a dispersed one (``design: dispersed``,
+    a new file in each run's temporary directory) is designed for its run and then
+    dropped, oldest first, so a long campaign neither grows the worker's memory nor could
+    meet a reused temporary path."""
     from autopilot.schedule import design_schedule
-    key = str(design_vehicle)
+    key = ("default" if design_vehicle is None
+           else hashlib.sha256(Path(design_vehicle).read_bytes()).hexdigest())
     if key not in _SCHEDULES:
+        while len(_SCHEDULES) >= SCHEDULES_KEPT:
+            _SCHEDULES.pop(next(iter(_SCHEDULES)))
         _SCHEDULES[key] = design_schedule(design_vehicle)
     return _SCHEDULES[key]
 

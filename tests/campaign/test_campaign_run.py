@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -247,3 +248,37 @@ def test_a_failsafe_the_vehicle_announced_is_counted_and_named():
     assert full["failsafes"] == 0 and full["first_failsafe"] == "" and full["passed"]
     assert low["failsafes"] >= 1 and not low["passed"]
     assert low["first_failsafe"].startswith("Failsafe: battery low"), low["first_failsafe"]
+
+
+def test_design_dispersed_flies_a_controller_designed_on_the_dispersed_vehicle(tmp_path):
+    """``design: dispersed``: each run's controller is designed on its own (dispersed)
+    vehicle; ``nominal`` flies the paper's design on it.  The plant starts at its own hover
+    trim, so a controller designed on the same vehicle sees no error in the first frame and
+    commands its design's trim voltages; on a plant 30 % heavier that trim is 1.18 times
+    the nominal one (the rotor speed alone rises √1.3 = 1.14 times; the motors' resistive
+    drop rises with the load).  The nominal design instead sees the heavier plant's faster
+    rotors as an error.  A worker keeps a bounded number of schedules."""
+    from autopilot.schedule import design_schedule
+    from gcs_tools.campaign import flight as campaign_flight
+    first_u = {}
+    for design in ("nominal", "dispersed"):
+        raw = tiny(1, **{"vehicle.body.mass_kg": {"grid": [0.3], "relative": True}})
+        raw["flight"]["design"] = design
+        row = run_one(raw, 0, keep_dir=str(tmp_path / design))
+        assert row["status"] == "ok", row["error"]
+        assert row["d.vehicle.body.mass_kg"] == pytest.approx(1.3)
+        first_u[design] = np.load(tmp_path / design / "control.npy")[0]
+    trim = design_schedule(tmp_path / "dispersed" / "vehicle.yaml").gains("hover", 0.0, 0.0).u0
+    nominal_trim = design_schedule(None).gains("hover", 0.0, 0.0).u0
+    assert 1.1 < trim[0] / nominal_trim[0] < 1.25
+    for j in range(4):
+        # the first command's residual: the plant's first frame is its trim to float32
+        assert abs(first_u["dispersed"][f"u{j + 1}_V"] - trim[j]) < 0.01
+        assert abs(first_u["nominal"][f"u{j + 1}_V"] - trim[j]) > 0.5
+    for k in range(campaign_flight.SCHEDULES_KEPT + 2):        # more dispersed designs
+        raw = tiny(1, **{"vehicle.body.mass_kg": {"grid": [0.01 * (k + 1)],
+                                                  "relative": True}})
+        raw["flight"].update(design="dispersed", duration_s=0.2, gust_start_s=0.0,
+                             gust_rise_s=0.1)
+        assert run_one(raw, 0)["status"] == "ok"
+    assert len(campaign_flight._SCHEDULES) <= campaign_flight.SCHEDULES_KEPT
