@@ -278,6 +278,17 @@ class Link:
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(m.get_msgbuf()))
 
+    def sign_with(self, key: bytes, link_id: int = 0) -> None:
+        """Sign every frame this link sends with ``key`` (MAVLink 2 message signing, the
+        32-byte secret key a signed vehicle was given); frames it receives must then be
+        signed with the same key."""
+        signing = self.mav.signing
+        signing.secret_key = bytes(key)
+        signing.link_id = link_id
+        signing.sign_outgoing = True
+        # the timestamp: 10 µs units since 2015-01-01, never going back
+        signing.timestamp = max(signing.timestamp, int((time.time() - 1420070400) * 1e5))
+
     # --- helpers for the tools --------------------------------------------------------------
     def wait_vehicle(self, system_id: int | None = None, timeout: float = 30.0):
         """The first autopilot HEARTBEAT (of ``system_id`` if given); None after timeout."""

@@ -285,6 +285,13 @@ class VehicleState:
             del self.statustexts[:-200]
 
 
+# The harness's own system id: not 255, the ground stations' (QGroundControl, MAVProxy,
+# pymavlink scripts), so the vehicle tells the harness and a user's tool apart, as it tells
+# two ground stations apart, and a notice said to the first ground station heard (a damaged
+# parameter file) still reaches the user's tool when it connects.
+HARNESS_SYSTEM_ID = 254
+
+
 class _ObservedLink(Link):
     """A :class:`Link` that shows every message it receives to an observer first, so the
     state stays current while a command or a mission transfer is waiting for its answer."""
@@ -346,13 +353,28 @@ class SitlVehicle:
         Autopilot parameters in force from the first frame, e.g. ``{"QS_POS_INT": 0}``
         (the vehicle's own state directory starts with them; :meth:`set_param` acts only
         once the vehicle runs).
+    instance
+        Run as this instance (its ports 4560+i, 14540+i, ...), waiting for its lock if
+        another vehicle holds it; default: the first free one.
+    signing_key
+        The 32-byte secret of a vehicle started with ``--signing-key`` (in ``up_args``):
+        this object's link then signs what it sends.
+    lockstep
+        False: the vehicle runs in real time, as ``quadsitl up`` without ``--lockstep``
+        (the waits still count simulated seconds).
+    state_dir
+        The autopilot's state directory (its saved parameters), default
+        ``RUN_DIR/state``; two vehicles given the same one share their parameters, as two
+        starts of ``quadsitl up`` on one machine do.
     """
 
     def __init__(self, run_dir: str | Path, *, seed: int = 0, vehicle: str | Path | None = None,
                  design_vehicle: str | Path | None = None, estimator: str = "ekf",
                  initial_state=None, wind_m_s: tuple | None = None,
                  speed: float | None = None, up_args: tuple = (), params: dict | None = None,
-                 lock_dir=None):
+                 lock_dir=None, instance: int | None = None,
+                 state_dir: str | Path | None = None, lockstep: bool = True,
+                 signing_key: bytes | None = None):
         if estimator not in ("ekf", "truth"):
             raise ValueError(f"estimator {estimator!r}: 'ekf' or 'truth'")
         self.run_dir = Path(run_dir)
@@ -361,6 +383,10 @@ class SitlVehicle:
         self._settings = dict(vehicle=vehicle, design_vehicle=design_vehicle,
                               initial_state=initial_state, speed=speed, up_args=tuple(up_args))
         self._lock_dir = lock_dir
+        self._instance = instance
+        self._lockstep = lockstep
+        self._signing_key = signing_key
+        self.state_dir = Path(state_dir) if state_dir is not None else self.run_dir / "state"
         self._params = dict(params or {})
         self.state = VehicleState()
         self.proc: subprocess.Popen | None = None
@@ -405,7 +431,7 @@ class SitlVehicle:
     # --- lifetime -------------------------------------------------------------------------------
     def start(self) -> "SitlVehicle":
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.lease = InstanceLease(self._lock_dir)
+        self.lease = InstanceLease(self._lock_dir, instance=self._instance)
         try:
             self._start()
         except BaseException:
@@ -415,7 +441,8 @@ class SitlVehicle:
 
     def _argv(self, gcs_port: int) -> list[str]:
         s = self._settings
-        argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep",
+        argv = [sys.executable, "-m", "gcs_tools.cli", "up",
+                *(["--lockstep"] if self._lockstep else []),
                 "--instance", str(self.instance), "--seed", str(self.seed),
                 "--estimator", self.estimator, "--run-dir", str(self.run_dir)]
         if s["vehicle"]:
@@ -432,16 +459,19 @@ class SitlVehicle:
                 init = path
             argv += ["--initial-state", str(init)]
         # parameters a test sets must not persist into the next test's vehicle
-        argv += [f"--autopilot-arg=--state-dir={self.run_dir / 'state'}",
+        argv += [f"--autopilot-arg=--state-dir={self.state_dir}",
                  f"--autopilot-arg=--gcs-port={gcs_port}"]
         return argv + list(s["up_args"])
 
     def _start(self) -> None:
         if self._params:
-            write_starting_params(self.run_dir / "state", self.instance, self._params)
+            write_starting_params(self.state_dir, self.instance, self._params)
         self.link = _ObservedLink("udpin:127.0.0.1:0", self._observe, heartbeat=False,
+                                  system_id=HARNESS_SYSTEM_ID,
                                   tlog=self.run_dir / "harness.tlog")
         self.link.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        if self._signing_key is not None:
+            self.link.sign_with(self._signing_key, link_id=1)
         gcs_port = self.link.sock.getsockname()[1]
         self.argv = self._argv(gcs_port)
         self._up_log = open(self.run_dir / "up.log", "w")

@@ -1,8 +1,10 @@
-"""Test harness: ``quadsitl up --lockstep`` as a real process, and a pymavlink ground station.
+"""The ground-station tests' vehicle and a pymavlink ground station.
 
-Every test module uses its own instance number (ports 4560+i, 14540+i, 14580+i,
-18570+i) and its own state directory, so nothing touches a user's
-``~/.local/state`` and modules cannot collide.
+:class:`Sim` is the plugin's :class:`gcs_tools.testing.SitlVehicle` (``quadsitl up
+--lockstep --estimator truth``) on a fixed instance (ports 4560+i, 14540+i,
+14580+i, 18570+i), with its own state directory, so nothing touches a user's
+``~/.local/state`` and modules cannot collide.  :class:`Gcs` is a pymavlink
+``mavutil`` connection with the waits the tests need, the client a user's script is.
 """
 
 from __future__ import annotations
@@ -10,11 +12,8 @@ from __future__ import annotations
 import math
 import os
 import random
-import signal
 import socket
 import struct
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -23,7 +22,7 @@ os.environ.setdefault("MAVLINK20", "1")       # pymavlink's mavutil: MAVLink 2 .
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import all as mavlink  # noqa: E402
 
-from gcs_tools.testing import InstanceLease  # noqa: E402
+from gcs_tools.testing import SitlVehicle  # noqa: E402
 
 mavutil.set_dialect("all")                     # ... with the dialect the autopilot uses
 
@@ -32,22 +31,26 @@ M = mavlink
 
 
 def env(state_dir: Path) -> dict:
+    """The environment for a further ground tool run beside the vehicle."""
     return dict(os.environ, PYTHONPATH=str(REPO), OPENBLAS_NUM_THREADS="1",
                 QUADSITL_STATE_DIR=str(state_dir))
 
 
 class Sim:
-    """``quadsitl up --lockstep --estimator truth`` for instance ``i``."""
+    """``quadsitl up --lockstep --estimator truth`` as instance ``instance``, with
+    ``autopilot_args`` passed to the autopilot and ``up_args`` to ``quadsitl up``
+    (``lockstep=False``: real time)."""
 
     def __init__(self, run_dir: Path, instance: int, *autopilot_args: str,
-                 state_dir: Path | None = None, up_args: tuple = ()):
+                 state_dir: Path | None = None, up_args: tuple = (), estimator: str = "truth",
+                 lockstep: bool = True, signing_key: bytes | None = None):
         self.run_dir = Path(run_dir)
         self.instance = instance
-        self.state_dir = Path(state_dir or self.run_dir / "state")
-        self.argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--estimator",
-                     "truth", "--instance", str(instance), "--run-dir", str(self.run_dir),
-                     *up_args, *[f"--autopilot-arg={a}" for a in autopilot_args]]
-        self.proc = None
+        self.vehicle = SitlVehicle(
+            self.run_dir, estimator=estimator, instance=instance, state_dir=state_dir,
+            lockstep=lockstep, signing_key=signing_key,
+            up_args=(*up_args, *[f"--autopilot-arg={a}" for a in autopilot_args]))
+        self.state_dir = self.vehicle.state_dir
         self.sysid = 1 + instance
         self.api_port = 14540 + instance       # where the autopilot sends (we listen)
         self.api_local = 14580 + instance      # where the autopilot listens
@@ -55,44 +58,24 @@ class Sim:
         self.hil_port = 4560 + instance
 
     def __enter__(self) -> "Sim":
-        # the instance's lock: no lease-taking vehicle (the plugin's, another xdist
-        # worker's) starts on these ports meanwhile
-        self.lease = InstanceLease(instance=self.instance)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.out = open(self.run_dir / "up.out", "w")
-        self.proc = subprocess.Popen(self.argv, stdout=self.out, stderr=subprocess.STDOUT,
-                                     env=env(self.state_dir), cwd=REPO,
-                                     start_new_session=True)
-        deadline = time.monotonic() + 240.0
-        ready = self.run_dir / "ready-autopilot"
-        while not ready.exists():
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.__exit__()
-                raise RuntimeError("quadsitl up did not come up:\n" + self.logs())
-            time.sleep(0.05)
+        try:
+            self.vehicle.start()
+        except Exception as exc:
+            raise RuntimeError(f"quadsitl up did not come up: {exc}\n{self.logs()}") from exc
         return self
 
     def __exit__(self, *exc) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(30)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait()
-        self.out.close()
-        self.lease.release()
+        self.vehicle.close()
+
+    @property
+    def proc(self):
+        return self.vehicle.proc
 
     def alive(self) -> bool:
-        return self.proc.poll() is None
+        return self.vehicle.proc is not None and self.vehicle.proc.poll() is None
 
     def logs(self) -> str:
-        text = []
-        for name in ("up.out", "autopilot.log", "plant.log"):
-            p = self.run_dir / name
-            if p.exists():
-                text.append(f"--- {name}\n" + "\n".join(p.read_text().splitlines()[-25:]))
-        return "\n".join(text)
+        return self.vehicle.log_tail(25)
 
     def autopilot_hil_port(self) -> int | None:
         """The autopilot's HIL socket, as the plant logged it."""

@@ -32,7 +32,7 @@ def sim(tmp_path_factory):
     d = tmp_path_factory.mktemp("signing")
     keyfile = d / "key.txt"
     keyfile.write_text(PASSPHRASE + "\n")
-    with Sim(d, INSTANCE, "--signing-key", str(keyfile)) as s:
+    with Sim(d, INSTANCE, "--signing-key", str(keyfile), signing_key=KEY) as s:
         yield s
 
 

@@ -4,7 +4,7 @@
 - :class:`Peer`: a socket posing as an autopilot (or as a stranger): answers the plant's
   sensor frames with HIL_ACTUATOR_CONTROLS, sends HEARTBEATs, counts what it got.
 - :func:`up`: ``quadsitl up`` for one instance, in real time or lockstep
-  (``gcs.sim.Sim``), with the pymavlink ground station of that harness.
+  (``gcs.sim.Sim``, the plugin's vehicle), with the pymavlink ground station of that harness.
 
 Every wait is a socket receive with a wall-clock time-out; nothing sleeps blindly.
 """
@@ -152,7 +152,5 @@ def pump(peers, wall_s: float, hello_s: float = 0.2, until=None) -> None:
 def up(run_dir: Path, instance: int, *autopilot_args: str, lockstep: bool = True,
        up_args: tuple = (), state_dir: Path | None = None) -> Sim:
     """``quadsitl up`` with ``--estimator truth``; real time when ``lockstep`` is False."""
-    sim = Sim(run_dir, instance, *autopilot_args, up_args=up_args, state_dir=state_dir)
-    if not lockstep:
-        sim.argv.remove("--lockstep")
-    return sim
+    return Sim(run_dir, instance, *autopilot_args, up_args=up_args, state_dir=state_dir,
+               lockstep=lockstep)

@@ -102,7 +102,7 @@ def test_damaged_file_told_to_the_ground_station_and_printed_by_up(tmp_path):
         g.mav.param_set_send(sim.sysid, 1, b"MIS_TAKEOFF_ALT", 6.0, M.MAV_PARAM_TYPE_REAL32)
         echo = g.recv("PARAM_VALUE", 5.0, lambda p: p.param_id == "MIS_TAKEOFF_ALT")
         g.close()
-    out = (tmp_path / "run" / "up.out").read_text()
+    out = (tmp_path / "run" / "up.log").read_text()
     assert text is not None and text.severity <= M.MAV_SEVERITY_CRITICAL, out
     assert echo is not None and echo.param_value == 6.0
     assert "WARNING: Params: params.json was not JSON" in out, out

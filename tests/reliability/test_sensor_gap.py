@@ -36,8 +36,7 @@ def _sim_time(g, sim) -> float | None:
 
 
 def fly_gap(run_dir, instance: int, gap_s: float, height_m: float, estimator: str):
-    sim = Sim(run_dir, instance)
-    sim.argv[sim.argv.index("truth")] = estimator
+    sim = Sim(run_dir, instance, estimator=estimator)
     seen = {"texts": [], "sys_status": []}
     with sim:
         g = sim.gcs()
