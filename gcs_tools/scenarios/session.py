@@ -1,8 +1,9 @@
 """A scenario's vehicle, flown through MAVLink only: as two processes, or in one.
 
-:class:`Session` starts ``quadsitl up --lockstep`` as real processes and talks
-to the vehicle like any user script: pymavlink frames on the autopilot's API
-port (14540+i), the plant's SIM_* parameters through the autopilot's routing
+:class:`Session` starts ``quadsitl up --lockstep`` as real processes (the
+plugin's :class:`~gcs_tools.testing.SitlVehicle`) and talks to the vehicle
+like any user script: pymavlink frames on a ground-station link, the plant's
+SIM_* parameters through the autopilot's routing
 (component 25), modes by PX4's custom_mode.  Time is the vehicle's:
 ``time_boot_ms`` of its telemetry, which is the plant's simulated clock.
 
@@ -25,23 +26,16 @@ missions and the logs.
 from __future__ import annotations
 
 import math
-import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 from pymavlink.dialects.v20 import all as mavlink
 
-from ..link import Link
-from ..testing import InstanceLease, write_starting_params
+from ..testing import SitlError, SitlVehicle, write_starting_params
 from ..vehicle import Target, run_command, set_mode_command
 
 PLANT_COMPONENT = 25
-READY_TIMEOUT_S = 300.0
 
 
 class ScenarioError(RuntimeError):
@@ -187,8 +181,8 @@ class VehicleSession:
 
 
 class Session(VehicleSession):
-    """Plant + autopilot as ``quadsitl up --lockstep`` (two processes), and a MAVLink
-    link to the autopilot."""
+    """Plant + autopilot as ``quadsitl up --lockstep`` (two processes): the plugin's
+    :class:`gcs_tools.testing.SitlVehicle`, and the script on its MAVLink link."""
 
     def __init__(self, run_dir: Path, *, estimator: str = "truth", variant: str | None = None,
                  initial_state: dict | None = None, speed: float | None = None,
@@ -197,75 +191,41 @@ class Session(VehicleSession):
                  design_variant: str | None = None):
         super().__init__()
         self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        # an instance of its own, locked while the session runs (parallel sessions and
-        # test workers never share ports)
-        self._lease = InstanceLease()
-        self.instance = self._lease.instance
-        argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--estimator",
-                estimator, "--run-dir", str(self.run_dir), "--instance", str(self.instance),
-                "--seed", str(seed)]
-        if speed:
-            argv += ["--speed", str(speed)]
-        if variant:
-            argv += ["--variant", variant]
-        if initial_state is not None:
-            path = self.run_dir / "initial_state.yaml"
-            path.write_text(yaml.safe_dump(initial_state))
-            argv += ["--initial-state", str(path)]
-            if hold_heading_deg is not None:
-                argv += ["--autopilot-arg=--hold-heading", f"--autopilot-arg={hold_heading_deg}"]
-        # parameters this run sets must not persist into the next one (they persist per
-        # instance): a state directory of the run's own, holding the run's own
-        # starting values, so they act from the first frame
-        state = self.run_dir / "state"
-        if params:
-            write_starting_params(state, self.instance, params)
+        up_args = ["--variant", variant] if variant else []
+        if initial_state is not None and hold_heading_deg is not None:
+            autopilot_args = ("--hold-heading", str(hold_heading_deg), *autopilot_args)
         if design_variant:
             autopilot_args = (f"--design-variant={design_variant}", *autopilot_args)
-        for a in (f"--state-dir={state}", *autopilot_args):
-            argv.append(f"--autopilot-arg={a}")
-        # the speed factor also paces lockstep (the plant's --speed); pass it through `up`
-        self.argv = argv
-        self.proc = None
+        up_args += [f"--autopilot-arg={a}" for a in autopilot_args]
+        # its own instance and state directory (with the run's starting parameters), so
+        # parallel sessions never share ports and nothing set here persists into the next
+        self.vehicle = SitlVehicle(self.run_dir, seed=seed, estimator=estimator,
+                                   initial_state=initial_state, speed=speed,
+                                   up_args=tuple(up_args), params=params)
+
+    @property
+    def instance(self) -> int:
+        return self.vehicle.instance
+
+    @property
+    def proc(self):
+        return self.vehicle.proc
 
     # --- lifetime ---------------------------------------------------------------------------
     def __enter__(self) -> "Session":
-        repo = str(Path(__file__).resolve().parents[2])
-        env = dict(os.environ, PYTHONPATH=repo + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        self.out = open(self.run_dir / "up.log", "w")
-        self.proc = subprocess.Popen(self.argv, stdout=self.out, stderr=subprocess.STDOUT,
-                                     env=env)
-        ready = self.run_dir / "ready-autopilot"
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while not ready.exists():
-            if self.proc.poll() is not None:
-                raise ScenarioError(f"quadsitl up exited: {self._tail()}")
-            if time.monotonic() > deadline:
-                raise ScenarioError("the simulator was not ready in time")
-            time.sleep(0.05)
-        self.link = Link(f"udpin:127.0.0.1:{14540 + self.instance}")
-        self._connect()
+        try:
+            self.vehicle.start()
+        except SitlError as exc:
+            raise ScenarioError(f"quadsitl up did not come up: {exc}") from None
+        self.link = self.vehicle.link
+        self.target = self.vehicle.target
         return self
 
     def __exit__(self, *exc) -> None:
-        if self.link is not None:
-            self.link.close()
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(30)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.out.close()
-        self._lease.release()
+        self.vehicle.close()
 
     def _tail(self) -> str:
-        try:
-            return (self.run_dir / "up.log").read_text()[-1500:]
-        except OSError:
-            return ""
+        return self.vehicle.log_tail()
 
     # --- messages -----------------------------------------------------------------------------
     def pump(self, timeout: float = 0.02) -> list:
