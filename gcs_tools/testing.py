@@ -356,16 +356,16 @@ class SitlVehicle:
     instance
         Run as this instance (its ports 4560+i, 14540+i, ...), waiting for its lock if
         another vehicle holds it; default: the first free one.
-    signing_key
-        The 32-byte secret of a vehicle started with ``--signing-key`` (in ``up_args``):
-        this object's link then signs what it sends.
-    lockstep
-        False: the vehicle runs in real time, as ``quadsitl up`` without ``--lockstep``
-        (the waits still count simulated seconds).
     state_dir
         The autopilot's state directory (its saved parameters), default
         ``RUN_DIR/state``; two vehicles given the same one share their parameters, as two
         starts of ``quadsitl up`` on one machine do.
+    lockstep
+        False: the vehicle runs in real time, as ``quadsitl up`` without ``--lockstep``
+        (the waits still count simulated seconds).
+    signing_key
+        The 32-byte secret of a vehicle started with ``--signing-key`` (in ``up_args``):
+        this object's link then signs what it sends.
     """
 
     def __init__(self, run_dir: str | Path, *, seed: int = 0, vehicle: str | Path | None = None,

@@ -25,6 +25,7 @@ missions and the logs.
 
 from __future__ import annotations
 
+import abc
 import math
 import time
 from pathlib import Path
@@ -42,7 +43,7 @@ class ScenarioError(RuntimeError):
     """The scenario could not be flown (the vehicle refused, a process died, a timeout)."""
 
 
-class VehicleSession:
+class VehicleSession(abc.ABC):
     """What a scenario does on the vehicle's link, whichever way the vehicle runs.
 
     A subclass provides ``link`` (:class:`gcs_tools.link.Link` or the in-process
@@ -72,17 +73,13 @@ class VehicleSession:
             if tb is not None and m.get_srcComponent() == self.target.component:
                 self.t_s = max(self.t_s, tb * 1e-3)
 
+    @abc.abstractmethod
     def pump(self, timeout: float = 0.02) -> list:
-        raise NotImplementedError
+        """Let ``timeout`` s pass on the session's time; what the vehicle sent meanwhile."""
 
+    @abc.abstractmethod
     def wait_until(self, t_s: float, every=None, wall_timeout: float = 600.0) -> None:
-        raise NotImplementedError
-
-    def _connect(self) -> None:
-        hb = self.link.wait_vehicle(1 + self.instance, 60.0)
-        if hb is None:
-            raise ScenarioError("no heartbeat from the autopilot on its API port")
-        self.target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
+        """Until the vehicle's clock reaches ``t_s``, calling ``every()`` between waits."""
 
     # --- commands and parameters ----------------------------------------------------------
     def command(self, command: int, *params) -> None:
@@ -286,7 +283,10 @@ class InProcessSession(VehicleSession):
         schedule = design_schedule(variant=self._design_variant)
         self.loop = InProcessLoop.build(schedule=schedule, **self._options)
         self.link = self.loop.ground()
-        self._connect()
+        hb = self.link.wait_vehicle(1 + self.instance, 60.0)
+        if hb is None:
+            raise ScenarioError("no heartbeat from the autopilot on the in-process ground link")
+        self.target = Target(hb.get_srcSystem(), hb.get_srcComponent(), hb)
         return self
 
     def __exit__(self, *exc) -> None:

@@ -11,7 +11,6 @@ import math
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -288,18 +287,18 @@ def test_cache_is_reused_and_invalidated(tmp_path):
     text = DEFAULT_VEHICLE.read_text()
     vehicle.write_text(text)
     cache = tmp_path / "cache"
-    t0 = time.perf_counter()
     first = design_schedule(vehicle, cache_directory=cache)
-    t_first = time.perf_counter() - t0
     assert not first.from_cache and first.cache_path.exists()
     mtime = first.cache_path.stat().st_mtime_ns
 
-    t0 = time.perf_counter()
     second = design_schedule(vehicle, cache_directory=cache)
-    t_second = time.perf_counter() - t0
     assert second.from_cache and second.cache_path == first.cache_path
     assert first.cache_path.stat().st_mtime_ns == mtime           # read, not rewritten
-    assert second.load_time_s < 0.05 and t_second < t_first
+    # (the load itself takes about 3 ms; the design is now only about 0.25 s, so comparing
+    # the two calls' wall times, as this test did, failed on a busy machine: 0.30 s
+    # against 0.26 s. That it was read, not designed, is what from_cache and the
+    # unchanged file show.)
+    assert second.load_time_s < 0.05
     for mode in MODES:
         np.testing.assert_array_equal(second.K[mode], first.K[mode])
     assert second.gains("hover", 0.5, 0.5).K == pytest.approx(first.gains("hover", 0.5, 0.5).K)

@@ -299,10 +299,16 @@ def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path
     # flying on the commands from the first answer on (it takes effect when it arrives:
     # the first answer left when frame t_first reached the responder, late[t_first] wall
     # seconds behind the schedule, and the plant reads it on its next frame) to the last
+    # (plus whatever the plant itself fell behind its schedule before it read the answer,
+    # as the frames it sent meanwhile show: a clean CI run saw the plant's first frames
+    # stall, and the command act 0.096 s simulated after the first answered frame)
     answered = (t > t_first) & (t <= t_last)
     t_on = t[answered][np.flatnonzero(cmd[answered] > 4.0)[0]]
     late_first = r.local_lateness_s(speed, t_first_us, wall=r.answer_wall)
-    assert t_on - t_first <= speed * late_first + slack_s, (t_on, t_first, late_first)
+    behind_on = max([0.0] + [r.local_lateness_s(speed, f) for f in r.frames
+                             if t_first_us <= f <= round(t_on * 1e6)])
+    assert t_on - t_first <= speed * (late_first + behind_on) + slack_s, \
+        (t_on, t_first, late_first, behind_on)
     assert np.all(cmd[(t >= t_on) & (t <= t_last)] > 4.0)
     t_cut = t[np.flatnonzero((t > t_last) & (cmd == 0.0))[0]]
     assert np.all(cmd[t >= t_cut] == 0.0)                       # and never again
