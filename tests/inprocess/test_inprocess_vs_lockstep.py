@@ -51,7 +51,11 @@ from sitl.plant import DEFAULT_HOME
 
 REPO = Path(__file__).resolve().parents[2]
 PLANT_COMPONENT = 25
-SEED = 11
+# The plant's seed is the launch's seed plus its instance, and the instance is whichever
+# is free: each path is given PLANT_SEED - instance, so every run flies the same plant
+# seed, whatever instance it leased (a run on another instance flew other sensor noise,
+# and with the EKF another flight).
+PLANT_SEED = 50
 TAKEOFF_M = 2.0
 # estimator -> (the hold's simulated time, the run's duration), s
 FLIGHTS = {"truth": (7.0, 16.0), "ekf": (10.0, 22.0)}
@@ -116,7 +120,8 @@ def fly_two_processes(run_dir: Path, instance: int, estimator: str) -> tuple[np.
     run_dir.mkdir(parents=True)
     state = run_dir / "state"
     argv = [sys.executable, "-m", "gcs_tools.cli", "up", "--lockstep", "--speed", "2",
-            "--estimator", estimator, "--seed", str(SEED), "--instance", str(instance),
+            "--estimator", estimator, "--seed", str(PLANT_SEED - instance),
+            "--instance", str(instance),
             "--duration", str(duration_s), "--run-dir", str(run_dir),
             f"--autopilot-arg=--takeoff={TAKEOFF_M}", f"--autopilot-arg=--state-dir={state}"]
     env = dict(os.environ, PYTHONPATH=str(REPO), OPENBLAS_NUM_THREADS="1")
@@ -154,7 +159,8 @@ def fly_two_processes(run_dir: Path, instance: int, estimator: str) -> tuple[np.
 
 def fly_in_process(run_dir: Path, instance: int, estimator: str) -> tuple[np.ndarray, list]:
     hold_s, duration_s = FLIGHTS[estimator]
-    with InProcessLoop.build(seed=SEED, estimator=estimator, instance=instance,
+    with InProcessLoop.build(seed=PLANT_SEED - instance, estimator=estimator,
+                             instance=instance,
                              takeoff_alt_m=TAKEOFF_M, run_dir=run_dir,
                              duration_s=duration_s) as loop:
         link = loop.ground()
@@ -181,10 +187,15 @@ def test_truth_log_is_bit_identical_to_quadsitl_up_lockstep(tmp_path, estimator)
     assert udp.dtype == mem.dtype
     assert len(mem) == round(FLIGHTS[estimator][1] * 50)      # 50 Hz rows from t = 0
     # the flight did what the inputs say: took off, then flew the mission's legs (3 m
-    # north, then 2 m east), each to within a metre: the waypoints' acceptance and, with
-    # the EKF, its GPS-limited position error
+    # north, then 2 m east), each to within a metre (the waypoints' acceptance) on the
+    # position the controller flew, its estimate.  (The truth, with the EKF, is off that by
+    # the GPS's error, 0.58 m 1σ (docs/model.md §9): a clean CI run, whose leased instance
+    # gave it another seed, flew the first leg to 1.89 m north in truth.)
+    ctl = np.load(tmp_path / "mem" / "control.npy")
     assert -mem["p_d_m"].min() > TAKEOFF_M - 1.0
-    assert mem["p_n_m"].max() > 2.0 and mem["p_e_m"].max() > 1.0
+    assert np.nanmax(ctl["p_n_m"]) > 2.0 and np.nanmax(ctl["p_e_m"]) > 1.0
+    if estimator == "truth":
+        assert mem["p_n_m"].max() > 2.0 and mem["p_e_m"].max() > 1.0
     assert reached and reached[-1] == len(MISSION) - 1, reached
     if estimator == "ekf" and resent:
         pytest.skip(f"the two-process run resent {resent} frames (a process stalled > 50 ms); "
