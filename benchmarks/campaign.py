@@ -9,7 +9,11 @@ user sees it; the cluster start alone is printed too).  The load average is
 printed before and after each: on a machine shared with other work the figures
 fall with it, and the speed-up of 2 workers over 1 needs both cores free.
 
-    python benchmarks/campaign.py [--runs 40] [--workers 1 2]
+    python benchmarks/campaign.py [--runs 40] [--workers 1 2] [--bare]
+
+``--bare`` also times the same runs without Dask: ``run_one`` in a loop, in one
+process and in two processes side by side.  The ratio of the two is what this
+machine gives two cores at all, the ceiling of the 2-worker speed-up.
 
 The issue's goal: 1000 such runs in ≤ 10 minutes on a 2-core machine (100 runs/min),
 and 2 workers ≥ 1.8× faster than 1.
@@ -39,6 +43,28 @@ def spec(runs: int) -> dict:
     }
 
 
+def _bare_loop(runs: int) -> float:
+    """Seconds per run of ``run_one`` in a plain loop (one run first, to warm up)."""
+    from gcs_tools.campaign.flight import run_one
+    raw = spec(runs + 1)
+    run_one(raw, 0)
+    t0 = time.perf_counter()
+    for i in range(1, runs + 1):
+        run_one(raw, i)
+    return (time.perf_counter() - t0) / runs
+
+
+def bare(runs: int) -> None:
+    """The runs without Dask, in one process and in two at once."""
+    from concurrent.futures import ProcessPoolExecutor
+    alone = _bare_loop(runs)
+    with ProcessPoolExecutor(2) as pool:
+        pair = list(pool.map(_bare_loop, [runs, runs]))
+    print(f"no Dask: a run {alone:.2f} s alone, {pair[0]:.2f} and {pair[1]:.2f} s with two "
+          f"processes side by side: two cores give {2 * alone / max(pair):.2f}x at most "
+          f"(load average {load()})")
+
+
 def load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -47,6 +73,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=40)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--bare", action="store_true",
+                    help="also time the runs without Dask, one and two processes")
     args = ap.parse_args()
     print(f"{os.cpu_count()} cores; {args.runs} runs of the 20-s gust hover per worker count")
     rates = {}
@@ -73,6 +101,8 @@ def main() -> None:
                 print(f"speed-up of {n} workers over 1: {r / rates[1]:.2f}x")
     best = max(rates.values())
     print(f"1000 runs at the best rate: {1000 / best:.1f} min (goal ≤ 10 min)")
+    if args.bare:
+        bare(min(args.runs, 8))
 
 
 if __name__ == "__main__":

@@ -53,9 +53,21 @@ class VehicleSession(abc.ABC):
 
     link = None
     target: Target | None = None
-    run_dir: Path
 
-    def __init__(self):
+    def __init__(self, run_dir: Path, *, estimator: str = "truth", variant: str | None = None,
+                 initial_state: dict | None = None, speed: float | None = None,
+                 seed: int = 0, hold_heading_deg: float | None = 0.0,
+                 autopilot_args: tuple = (), params: dict | None = None,
+                 design_variant: str | None = None):
+        """The run's options, the same for both ways of running it: the plant's model
+        ``variant`` and the controller's ``design_variant``, an ``initial_state`` mapping
+        (as an ``--initial-state`` file) held at ``hold_heading_deg``, the starting
+        autopilot ``params``; ``speed`` and ``autopilot_args`` are the processes'."""
+        self.run_dir = Path(run_dir)
+        self.estimator, self.variant, self.design_variant = estimator, variant, design_variant
+        self.initial_state, self.hold_heading_deg = initial_state, hold_heading_deg
+        self.speed, self.seed = speed, seed
+        self.autopilot_args, self.params = tuple(autopilot_args), params
         self.t_s = 0.0                      # the vehicle's time, as far as the script knows
         self.latest: dict = {}              # the newest message of each type
 
@@ -181,24 +193,20 @@ class Session(VehicleSession):
     """Plant + autopilot as ``quadsitl up --lockstep`` (two processes): the plugin's
     :class:`gcs_tools.testing.SitlVehicle`, and the script on its MAVLink link."""
 
-    def __init__(self, run_dir: Path, *, estimator: str = "truth", variant: str | None = None,
-                 initial_state: dict | None = None, speed: float | None = None,
-                 seed: int = 0, hold_heading_deg: float | None = 0.0,
-                 autopilot_args: tuple = (), params: dict | None = None,
-                 design_variant: str | None = None):
-        super().__init__()
-        self.run_dir = Path(run_dir)
-        up_args = ["--variant", variant] if variant else []
-        if initial_state is not None and hold_heading_deg is not None:
-            autopilot_args = ("--hold-heading", str(hold_heading_deg), *autopilot_args)
-        if design_variant:
-            autopilot_args = (f"--design-variant={design_variant}", *autopilot_args)
+    def __init__(self, run_dir: Path, **options):
+        super().__init__(run_dir, **options)
+        up_args = ["--variant", self.variant] if self.variant else []
+        autopilot_args = self.autopilot_args
+        if self.initial_state is not None and self.hold_heading_deg is not None:
+            autopilot_args = ("--hold-heading", str(self.hold_heading_deg), *autopilot_args)
+        if self.design_variant:
+            autopilot_args = (f"--design-variant={self.design_variant}", *autopilot_args)
         up_args += [f"--autopilot-arg={a}" for a in autopilot_args]
         # its own instance and state directory (with the run's starting parameters), so
         # parallel sessions never share ports and nothing set here persists into the next
-        self.vehicle = SitlVehicle(self.run_dir, seed=seed, estimator=estimator,
-                                   initial_state=initial_state, speed=speed,
-                                   up_args=tuple(up_args), params=params)
+        self.vehicle = SitlVehicle(self.run_dir, seed=self.seed, estimator=self.estimator,
+                                   initial_state=self.initial_state, speed=self.speed,
+                                   up_args=tuple(up_args), params=self.params)
 
     @property
     def instance(self) -> int:
@@ -247,41 +255,36 @@ class Session(VehicleSession):
 class InProcessSession(VehicleSession):
     """The same vehicle and script on the in-process loop: one process, simulated time.
 
-    The options are :class:`Session`'s, on instance 0 (the loop binds no port), so the
+    The options are :class:`VehicleSession`'s, on instance 0 (the loop binds no port), so the
     plant's seed is ``seed`` itself (``quadsitl up`` passes ``seed + instance``).
     ``speed`` and ``autopilot_args`` are the processes' and refused here."""
 
     instance = 0
     STEP_S = 0.02                           # how far wait_until runs between ``every()``
 
-    def __init__(self, run_dir: Path, *, estimator: str = "truth", variant: str | None = None,
-                 initial_state: dict | None = None, speed: float | None = None,
-                 seed: int = 0, hold_heading_deg: float | None = 0.0,
-                 autopilot_args: tuple = (), params: dict | None = None,
-                 design_variant: str | None = None):
-        super().__init__()
-        if speed:
+    def __init__(self, run_dir: Path, **options):
+        super().__init__(run_dir, **options)
+        if self.speed:
             raise ValueError("an in-process session has no wall-clock pacing (speed)")
-        if autopilot_args:
-            raise ValueError(f"autopilot arguments {autopilot_args!r} are the process's")
-        from sitl.initial_state import initial_state_from_mapping
-        self.run_dir = Path(run_dir)
+        if self.autopilot_args:
+            raise ValueError(f"autopilot arguments {self.autopilot_args!r} are the process's")
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self._options = dict(seed=seed, estimator=estimator, variant=variant, run_dir=self.run_dir,
-                             state_dir=self.run_dir / "state")
-        self._design_variant = design_variant
-        if initial_state is not None:
-            self._options.update(initial_state=initial_state_from_mapping(initial_state),
-                                 hold_heading_deg=hold_heading_deg)
-        if params:
-            write_starting_params(self._options["state_dir"], self.instance, params)
+        self.state_dir = self.run_dir / "state"
+        if self.params:
+            write_starting_params(self.state_dir, self.instance, self.params)
         self.loop = None
 
     def __enter__(self) -> "InProcessSession":
         from autopilot.schedule import design_schedule
+        from sitl.initial_state import initial_state_from_mapping
         from ..inprocess import InProcessLoop
-        schedule = design_schedule(variant=self._design_variant)
-        self.loop = InProcessLoop.build(schedule=schedule, **self._options)
+        airborne = {} if self.initial_state is None else dict(
+            initial_state=initial_state_from_mapping(self.initial_state),
+            hold_heading_deg=self.hold_heading_deg)
+        self.loop = InProcessLoop.build(
+            seed=self.seed, estimator=self.estimator, variant=self.variant,
+            run_dir=self.run_dir, state_dir=self.state_dir,
+            schedule=design_schedule(variant=self.design_variant), **airborne)
         self.link = self.loop.ground()
         hb = self.link.wait_vehicle(1 + self.instance, 60.0)
         if hb is None:
@@ -293,18 +296,20 @@ class InProcessSession(VehicleSession):
         if self.loop is not None:
             self.loop.close()
 
-    def _run(self, t_s: float) -> None:
+    def _advance(self, t_s: float) -> list:
+        """Run to the simulated ``t_s``; what the vehicle sent meanwhile."""
         self.loop.run_to(t_s)
         self.t_s = max(self.t_s, self.loop.time_s)
+        msgs = self.link.recv(0.0)
+        self._note(msgs)
+        return msgs
 
     def pump(self, timeout: float = 0.02) -> list:
         """Run ``timeout`` s of simulated time (none while the plant is held, when the
         script's clock moves on instead), then what the vehicle sent meanwhile."""
-        if self.loop.server.held():
-            msgs = self.link.recv(timeout)
-        else:
-            self._run(self.loop.time_s + timeout)
-            msgs = self.link.recv(0.0)
+        if not self.loop.server.held():
+            return self._advance(self.loop.time_s + timeout)
+        msgs = self.link.recv(timeout)
         self._note(msgs)
         return msgs
 
@@ -325,7 +330,6 @@ class InProcessSession(VehicleSession):
             if self.loop.server.held():
                 raise ScenarioError(f"the simulation is held at {self.loop.time_s:.3f} s "
                                     f"(SIM_PAUSE_AT), short of {t_s:.3f} s")
-            self._run(min(t_s, self.loop.time_s + self.STEP_S))
-            self._note(self.link.recv(0.0))
+            self._advance(min(t_s, self.loop.time_s + self.STEP_S))
             if every is not None:
                 every()
