@@ -1,11 +1,16 @@
-"""In-process closed loop for the flight-mode tests: the plant object and the autopilot object
-in one process, frame by frame, no sockets (the verify.py idea with the whole upper level).
+"""The flight-logic tests' closed loop: :class:`gcs_tools.inprocess.InProcessLoop`, frame by
+frame, with a record of what the controller did at each frame.
 
-Per frame: plant.frame() (sensors, GPS, battery) → the autopilot's truth source is set
-from the plant state (``--estimator truth``, the paper's assumption) → ``control_step`` →
-``commander.update()`` → the script → plant.set_commands(u / V_bus) → plant.advance().
-The same Autopilot, Commander and FlightLogic objects run as in the process; only the
-HIL transport is replaced.
+The loop is the one ``quadsitl scenario --in-process`` and the campaigns fly: the plant
+server and the autopilot (with its MAVLink face) in one process, every frame the same
+MAVLink bytes as over UDP (``--estimator truth``: the ESCs' whole rpm and ODOMETRY's
+float32 state, the commands as HIL_ACTUATOR_CONTROLS' float32).  A test's script acts
+on the same objects a ground station reaches: the Commander (as the face calls it on a
+command) and the plant's SIM_* parameters (failure injection: ``sim.sim_param``).
+
+Per frame the record holds the plant's state at the frame's time and what the
+autopilot made of that frame: its mode, setpoint, phase, arming and the voltages it
+commanded (which act from that time to the next frame).
 """
 
 from __future__ import annotations
@@ -14,11 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopilot.app import Autopilot, AutopilotConfig
 from autopilot.schedule import design_schedule
-from sitl.model import load_vehicle
-from sitl.model import dynamics as dyn
-from sitl.plant import InitialState, Plant
+from gcs_tools.inprocess import InProcessLoop
+from gcs_tools.statustext import StatusTextJoiner
+from sitl.plant import InitialState
 
 _SCHEDULE = None
 
@@ -48,65 +52,64 @@ class Record:
 
 
 class Sim:
-    """Plant + autopilot in one process; ``run(until_s, script)``."""
+    """The in-process loop on the truth estimator; ``run(until_s, script, stop)``.
 
-    def __init__(self, initial: InitialState | None = None, seed: int = 0, airborne_hold=False,
+    ``initial`` starts the plant airborne there (and the autopilot holding it, as
+    ``quadsitl up --initial-state`` does); ``seed`` is the plant's sensor seed.
+    """
+
+    def __init__(self, initial: InitialState | None = None, seed: int = 0,
                  hold_heading_deg: float | None = 0.0):
-        self.plant = Plant(load_vehicle(None), seed=seed, initial=initial)
-        cfg = AutopilotConfig(estimator="truth", start_airborne=airborne_hold,
-                              hold_heading_deg=hold_heading_deg)
-        self.ap = Autopilot(cfg, schedule())
-        self.ap.hil.close()
+        self.loop = InProcessLoop.build(seed=seed, estimator="truth", initial_state=initial,
+                                        hold_heading_deg=hold_heading_deg,
+                                        schedule=schedule())
+        self.plant = self.loop.plant
+        self.ap = self.loop.ap
         self.cmd = self.ap.commander
         self.rec = Record()
-        self.gps_off = False
-        self.battery_fraction_override = None
-        self.last_us = -1
+        self._said: dict[str, float] = {}
+        # a ground station on the API link, as a script's: it hears the STATUSTEXTs
+        self.ground = self.loop.ground()
+        self._texts: list[str] = []
+        self._joiner = StatusTextJoiner()
+        self.ground.add_listener(self._on_ground_message)
+
+    def _on_ground_message(self, m) -> None:
+        if m.get_type() == "STATUSTEXT":
+            self._texts.extend(text for _, text in self._joiner.feed(m))
+
+    def texts(self) -> list[str]:
+        """The vehicle's STATUSTEXTs so far, as the ground station received them."""
+        self.ground.recv()
+        return list(self._texts)
 
     @property
     def t(self) -> float:
         return self.plant.time_s
 
-    def frame(self):
-        plant, ap = self.plant, self.ap
-        f = plant.frame()
-        x = plant.x
-        src = ap.truth
-        src.p = x[dyn.X_P:dyn.X_P + 3].copy()
-        src.v = x[dyn.X_V:dyn.X_V + 3].copy()
-        src.q = x[dyn.X_Q:dyn.X_Q + 4].copy()
-        src.w = x[dyn.X_W:dyn.X_W + 3].copy()
-        ap.omega = x[dyn.X_OMEGA:dyn.X_OMEGA + 4].copy()
-        ap._truth_home = tuple(plant.home)
-        # the accelerometer, as HIL_SENSOR brings it (the land detector's specific force)
-        ap.flight.specific_force_b = (tuple(f.imu.accel_b.tolist())
-                                      if f.imu.fields_updated & 0x7 else None)
-        t = plant.time_s
-        if f.gps is not None:
-            ap.gps_fix_type = 0 if self.gps_off else int(f.gps.fix_type)
-            ap.gps_t_s = t
-        if f.battery_due:
-            ap.battery_fraction = (self.battery_fraction_override
-                                   if self.battery_fraction_override is not None
-                                   else round(float(x[dyn.X_SOC]) * 100) / 100)
-        ap.v_bus = plant.v_bus
-        dt = (plant.time_us - self.last_us) * 1e-6 if self.last_us >= 0 else 0.004
-        self.last_us = plant.time_us
-        u = ap.control_step(t, dt)
-        ap.commander.update()
-        return u
+    def sim_param(self, name: str, value: float) -> None:
+        """Set one of the plant's SIM_* parameters now, as PARAM_SET to the plant does. A
+        script may say it every frame: a value this method already set is not set again
+        (SIM_BAT_SOC sets the charge when written, and the battery drains from there)."""
+        value = float(value)
+        if self._said.get(name) == value:
+            return
+        ok, why = self.loop.server.params.set(name, value)
+        if not ok:
+            raise ValueError(why)
+        self._said[name] = value
 
     def run(self, until_s: float, script=None, stop=None):
-        """Frames until simulated ``until_s``; ``script(sim)`` after each control step;
-        ``stop(sim)`` true ends early."""
-        plant, ap, rec = self.plant, self.ap, self.rec
+        """Frames until simulated ``until_s``; ``script(sim)`` between two frames (at ``sim.t``,
+        the next frame's time: what it does acts from that frame); ``stop(sim)`` true ends
+        early. Row k of the record is the frame at ``t[k]``: the state the plant sensed and
+        what the autopilot made of it."""
+        plant, ap, rec, loop = self.plant, self.ap, self.rec, self.loop
         while plant.time_s < until_s - 1e-9:
-            u = self.frame()
-            if script is not None:
-                script(self)
-            sp = ap.flight.setpoint
             rec.t.append(plant.time_s)
             rec.x.append(plant.x.copy())
+            loop.step()
+            sp = ap.flight.setpoint
             rec.mode.append(ap.commander.mode.value)
             rec.sp_mode.append(sp.mode if sp is not None else "")
             rec.phase.append(ap.flight.phase.value)
@@ -114,10 +117,9 @@ class Sim:
             rec.v_ref.append(sp.v_ref_ned.copy() if sp is not None else np.full(3, np.nan))
             rec.wp.append((sp.speed_m_s, sp.climb_m_s) if sp is not None else (np.nan, np.nan))
             rec.armed.append(ap.flight.armed)
-            rec.u.append(np.array(u, float))
-            v_bus = max(plant.v_bus, 1.0)
-            plant.set_commands([float(uj) / v_bus for uj in u], ap.flight.armed)
-            plant.advance()
+            rec.u.append(np.array(ap.u, float))
+            if script is not None:
+                script(self)
             if stop is not None and stop(self):
                 break
         return rec

@@ -15,7 +15,7 @@ from flight_sim import Sim, airborne
 
 
 def texts(sim):
-    return [t for _, t in sim.cmd.announcements]
+    return sim.texts()
 
 
 def test_state_machine_lost_only_after_seen_and_regained_only_by_heartbeat():
@@ -67,7 +67,7 @@ def test_gcs_that_left_on_the_ground_does_not_fail_the_next_flight():
 
 
 def test_loss_in_the_air_fails_safe_and_only_a_heartbeat_regains():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     sim.cmd.set_param_override("COM_DL_LOSS_T", 1.0)
     st = {}
 
@@ -90,7 +90,7 @@ def test_loss_in_the_air_fails_safe_and_only_a_heartbeat_regains():
 
 
 def test_heartbeat_not_critical_after_a_failsafe_landing():
-    sim = Sim(airborne((0.0, 0.0, -1.5)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -1.5)))
     sim.cmd.set_param_override("COM_DL_LOSS_T", 1.0)
     sim.cmd.set_param_override("NAV_DLL_ACT", 3)         # land
 

@@ -24,7 +24,7 @@ def wp(home, seq, n, e, alt):
 
 @pytest.mark.parametrize("speed", [2.0, 3.0])
 def test_return_on_a_breach_stays_within_3m_outside_and_leaves_at_once(speed):
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     sim.cmd.set_param_override("GF_MAX_HOR_DIST", FENCE_M)
     sim.cmd.set_param_override("GF_ACTION", 3)                   # return
     sim.cmd.set_param_override("MPC_XY_CRUISE", speed)
@@ -61,7 +61,7 @@ def test_return_on_a_breach_stays_within_3m_outside_and_leaves_at_once(speed):
 
 
 def test_do_change_speed_applies_to_the_reposition_after_it():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     home = sim.plant.home
     st = {}
 

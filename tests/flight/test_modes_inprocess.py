@@ -20,6 +20,7 @@ from autopilot.vehicle_api import FlightMode, MissionItem, MissionType, Result
 from flight_sim import Sim, airborne, stick
 
 NAN = float("nan")
+FRAME_S = 0.004
 
 
 def wp(home, seq, n, e, alt, cmd=16, p1=0.0, p2=0.0, p3=0.0, p4=NAN):
@@ -48,7 +49,7 @@ def settled_speed_error(t, v, v_ref, settle_s=1.0):
 
 
 def texts(sim):
-    return [t for _, t in sim.cmd.announcements]
+    return sim.texts()
 
 
 # --- takeoff, hold, land -------------------------------------------------------------------
@@ -136,7 +137,7 @@ def test_home_is_where_the_vehicle_armed_and_set_home_outlasts_arming():
 
 
 def test_disarm_in_air_refused_unless_forced():
-    sim = Sim(airborne(), airborne_hold=True)
+    sim = Sim(airborne())
     sim.run(0.5)
     out = sim.cmd.disarm()
     assert out.result is Result.DENIED and "in the air" in out.reason
@@ -145,7 +146,7 @@ def test_disarm_in_air_refused_unless_forced():
 
 
 def test_hold_brakes_a_moving_vehicle_smoothly():
-    sim = Sim(airborne(), airborne_hold=True)
+    sim = Sim(airborne())
     st = {}
 
     def script(s):
@@ -173,7 +174,7 @@ def test_hold_brakes_a_moving_vehicle_smoothly():
 
 # --- the paper's operator mode (§4.2) -----------------------------------------------------
 def operator_run(position=True, x_stick=143, t_stick=6.0, duration=14.0):
-    sim = Sim(airborne(), airborne_hold=True)
+    sim = Sim(airborne())
     st = {}
 
     def script(s):
@@ -215,7 +216,7 @@ def test_altitude_flavour_does_not_brake():
 
 
 def test_operator_throttle_climbs_and_centre_holds():
-    sim = Sim(airborne(), airborne_hold=True)
+    sim = Sim(airborne())
     st = {}
 
     def script(s):
@@ -261,7 +262,7 @@ def test_manual_takeoff_and_landing_with_the_throttle():
 
 
 def test_manual_control_loss_returns():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     st = {}
 
     def script(s):
@@ -279,7 +280,7 @@ def test_manual_control_loss_returns():
 
 
 def test_operator_mode_needs_manual_control():
-    sim = Sim(airborne(), airborne_hold=True)
+    sim = Sim(airborne())
     sim.run(0.3)
     out = sim.cmd.set_mode(FlightMode.POSITION)
     assert out.result is Result.DENIED and "manual control" in out.reason
@@ -293,7 +294,7 @@ def paper_4_3_mission(home):
 
 
 def test_automatic_mode_paper_4_3_profile():
-    sim = Sim(airborne(), airborne_hold=True)
+    sim = Sim(airborne())
     reached = []
     sim.cmd.missions.on_reached.append(lambda s: reached.append(s))
     sim.cmd.missions.replace(MissionType.MISSION, paper_4_3_mission(sim.plant.home))
@@ -359,7 +360,7 @@ def test_mission_four_waypoints_through_return():
 
 
 def test_loiter_turns_helix():
-    sim = Sim(airborne(), airborne_hold=True)
+    sim = Sim(airborne())
     home = sim.plant.home
     sim.cmd.missions.replace(MissionType.MISSION,
                              [wp(home, 0, 10, 0, 16, cmd=18, p1=2, p3=5.0)])
@@ -385,7 +386,7 @@ def test_loiter_turns_helix():
 
 
 def test_do_jump_repeats_and_waypoint_hold_time():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     home = sim.plant.home
     items = [wp(home, 0, 3, 0, 5, p1=1.0), wp(home, 1, 0, 0, 5, p1=1.0),
              MissionItem(2, 2, 177, 0, 1)]                      # jump to 0, once
@@ -404,7 +405,7 @@ def test_do_jump_repeats_and_waypoint_hold_time():
 
 
 def test_pause_and_resume_mission():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     home = sim.plant.home
     sim.cmd.missions.replace(MissionType.MISSION, [wp(home, 0, 20, 0, 5)])
     st = {}
@@ -428,7 +429,7 @@ def test_pause_and_resume_mission():
 
 # --- guided / offboard ------------------------------------------------------------------------
 def test_offboard_position_target_and_loss_to_hold():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     st = {}
 
     def script(s):
@@ -448,7 +449,7 @@ def test_offboard_position_target_and_loss_to_hold():
 
 
 def test_offboard_refused_without_setpoints_and_attitude_target():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     sim.run(0.3)
     assert sim.cmd.set_mode(FlightMode.OFFBOARD).result is Result.DENIED
     st = {}
@@ -467,7 +468,7 @@ def test_offboard_refused_without_setpoints_and_attitude_target():
 
 
 def test_reposition_flies_there_and_holds():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     home = sim.plant.home
     lat, lon, _ = global_from_ned([8.0, 4.0, 0.0], home)
     st = {}
@@ -484,7 +485,7 @@ def test_reposition_flies_there_and_holds():
 
 # --- failsafes ----------------------------------------------------------------------------------
 def test_gcs_loss_failsafe_returns_within_timeout():
-    sim = Sim(airborne((3.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((3.0, 0.0, -5.0)))
     sim.cmd.set_param_override("COM_DL_LOSS_T", 3.0)
 
     def script(s):
@@ -499,7 +500,7 @@ def test_gcs_loss_failsafe_returns_within_timeout():
 
 
 def test_gcs_loss_ignored_on_the_ground_and_before_a_gcs():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     sim.cmd.set_param_override("COM_DL_LOSS_T", 1.0)
     sim.run(3.0)                                               # never seen
     assert sim.cmd.mode is FlightMode.HOLD
@@ -510,22 +511,23 @@ def test_gcs_loss_ignored_on_the_ground_and_before_a_gcs():
 
 
 def test_battery_low_returns_and_critical_lands():
-    sim = Sim(airborne((5.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((5.0, 0.0, -5.0)))
 
     def script(s):
-        s.battery_fraction_override = 0.5 if s.t < 1.0 else 0.14 if s.t < 4.0 else 0.06
+        s.sim_param("SIM_BAT_SOC", 0.5 if s.t < 1.0 else 0.14 if s.t < 4.0 else 0.06)
 
     sim.run(6.0, script)
     a = sim.arrays()
     t_ret = first_time(a, a["mode"] == "return")
     t_land = first_time(a, a["mode"] == "land")
-    assert 1.0 < t_ret <= 2.0 and 4.0 < t_land <= 5.0            # BATTERY_STATUS is 10 Hz
+    # the charge is set before the frame at 1 s (4 s); the plant reports it at 10 Hz
+    assert 1.0 <= t_ret <= 1.1 + FRAME_S and 4.0 <= t_land <= 4.1 + FRAME_S
     assert any("battery low" in s for s in texts(sim))
     assert any("battery critical" in s for s in texts(sim))
 
 
 def test_geofence_breach_holds():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     sim.cmd.set_param_override("GF_MAX_HOR_DIST", 5.0)
     home = sim.plant.home
     sim.cmd.missions.replace(MissionType.MISSION, [wp(home, 0, 20, 0, 5)])
@@ -548,7 +550,7 @@ def test_geofence_breach_holds():
 
 
 def test_polygon_fence_from_the_mission_protocol():
-    sim = Sim(airborne((0.0, 0.0, -5.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -5.0)))
     home = sim.plant.home
     corners = [(-4, -4), (-4, 4), (4, 4), (4, -4)]
     fence = []
@@ -574,10 +576,10 @@ def test_polygon_fence_from_the_mission_protocol():
 
 
 def test_gps_loss_lands_in_place_and_disarms():
-    sim = Sim(airborne((2.0, 1.0, -4.0)), airborne_hold=True)
+    sim = Sim(airborne((2.0, 1.0, -4.0)))
 
     def script(s):
-        s.gps_off = s.t >= 1.0
+        s.sim_param("SIM_GPS_NOFIX", s.t >= 1.0)
 
     sim.run(20.0, script, stop=lambda s: not s.ap.flight.armed)
     a = sim.arrays()
@@ -592,26 +594,28 @@ def test_gps_loss_lands_in_place_and_disarms():
 # --- pre-arm checks ------------------------------------------------------------------------------
 def test_prearm_refusals_each_announced():
     sim = Sim()
-    sim.run(0.3)
-    sim.ap.battery_fraction = 0.1
-    sim.gps_off = True
-    sim.ap.gps_fix_type = 0
+    sim.sim_param("SIM_BAT_SOC", 0.1)
+    sim.sim_param("SIM_GPS_NOFIX", 1)
+    sim.run(1.5)                          # the plant's next HIL_GPS and battery report say so
     sim.cmd.set_param_override("GF_MAX_HOR_DIST", 0.0)
     out = sim.cmd.arm()
     assert out.result is Result.DENIED and out.reason.startswith("Arming denied")
     denied = [t for t in texts(sim) if t.startswith("Arming denied")]
     assert any("battery" in t for t in denied) and any("GPS" in t for t in denied)
     assert not sim.ap.flight.armed
-    sim.ap.battery_fraction = 0.9
-    sim.ap.gps_fix_type = 3
+    sim.sim_param("SIM_BAT_SOC", 0.9)
+    sim.sim_param("SIM_GPS_NOFIX", 0)
+    sim.run(sim.t + 1.5)
     assert sim.cmd.arm().ok
 
 
 def test_prearm_refuses_outside_fence_and_a_moving_vehicle():
     sim = Sim(airborne((0.0, 0.0, -5.0)))
     sim.run(0.1)
+    assert sim.cmd.disarm(force=True).ok   # flight termination: falling, rotors turning
+    sim.run(0.2)
     out = sim.cmd.arm()
-    assert not out.ok                     # airborne start, motors off: falling, rotors turning
+    assert not out.ok
     assert any("moving" in t or "rotors" in t for t in texts(sim))
     ground = Sim()
     ground.run(0.3)

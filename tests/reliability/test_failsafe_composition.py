@@ -16,10 +16,11 @@ from autopilot.vehicle_api import FlightMode
 from flight.flight_sim import Sim, airborne, stick
 
 DL_LOSS_T = 1.0                      # COM_DL_LOSS_T for these runs, s (default 10 s)
+FRAME_S = 0.004                      # the plant's frame period
 
 
 def texts(sim):
-    return [t for _, t in sim.cmd.announcements]
+    return sim.texts()
 
 
 def window(a, t0, t1):
@@ -30,7 +31,7 @@ def window(a, t0, t1):
 def test_manual_control_loss_after_an_earlier_return_is_carried_out():
     """Defect 3: heartbeat loss in hover -> Return; heartbeats resume; Position accepted;
     MANUAL_CONTROL stops -> "manual control lost: return" must also *be* a return."""
-    sim = Sim(airborne((0.0, 0.0, -6.0)), airborne_hold=True)
+    sim = Sim(airborne((0.0, 0.0, -6.0)))
     sim.cmd.set_param_override("COM_DL_LOSS_T", DL_LOSS_T)
     rc_loss_t = DEFAULTS["COM_RC_LOSS_T"]
     st = {}
@@ -55,7 +56,9 @@ def test_manual_control_loss_after_an_earlier_return_is_carried_out():
     # 2. link back and Position accepted: Position, holding its height (0.3 m: the
     # operator step's z integral settles a step of the reference within that, §4.2)
     assert st["pos"].ok, st["pos"]
-    pos = window(a, T_POS + 0.05, T_RC_OFF + rc_loss_t)
+    # (the script runs before each frame: the last stick reaches the frame before T_RC_OFF,
+    # so the loss can be declared from the frame at T_RC_OFF - FRAME_S + COM_RC_LOSS_T)
+    pos = window(a, T_POS + 0.05, T_RC_OFF + rc_loss_t - 1.5 * FRAME_S)
     assert set(pos["mode"]) == {"position"}
     assert np.max(np.abs(pos["x"][:, 2] - st["z_pos"])) < 0.3
     # 3. sticks stop: the announced return is carried out within COM_RC_LOSS_T + 0.1 s,
@@ -98,14 +101,14 @@ ROWS = {
                 (5.0 + DEFAULTS["COM_RC_LOSS_T"] + 0.1, 9.0, {"return"}, "down")]),
     "battery low during Return, then critical": dict(
         start=(8.0, 0.0, -5.0), params={}, until=9.0,
-        every=lambda s, st: setattr(s, "battery_fraction_override",
-                                    0.5 if s.t < 2.0 else 0.14 if s.t < 5.0 else 0.06),
+        every=lambda s, st: s.sim_param("SIM_BAT_SOC",
+                                        0.5 if s.t < 2.0 else 0.14 if s.t < 5.0 else 0.06),
         events=[(0.5, _once("rtl", lambda s: s.cmd.return_to_launch()))],
         checks=[(0.6, 5.0, {"return"}, "any"),             # low battery: Return already
                 (5.2, 9.0, {"land"}, "down")]),             # critical: land where it is
     "GPS loss during Land": dict(
         start=(2.0, 1.0, -4.0), params={}, until=20.0,
-        every=lambda s, st: setattr(s, "gps_off", s.t >= 1.5),
+        every=lambda s, st: s.sim_param("SIM_GPS_NOFIX", s.t >= 1.5),
         events=[(0.5, _once("land", lambda s: s.cmd.land()))],
         checks=[(0.6, 1.5, {"land"}, "down"),
                 (1.5 + DEFAULTS["COM_POS_FS_DELAY"] + 0.1, 20.0, {"land", "hold"}, "landed")]),
@@ -137,7 +140,7 @@ def _motion_ok(w, motion) -> bool:
 def _fly(row):
     from autopilot.geo import global_from_ned
     from autopilot.vehicle_api import MissionItem, MissionType
-    sim = Sim(airborne(row["start"]), airborne_hold=True)
+    sim = Sim(airborne(row["start"]))
     for name, value in row["params"].items():
         sim.cmd.set_param_override(name, value)
     if "mission" in row:
