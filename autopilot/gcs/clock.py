@@ -12,7 +12,10 @@ messages (``time_boot_ms``, ``time_usec``) are the plant's simulated time, so
 telemetry lines up with the truth log.
 
 The flight-control path never reads this clock; it is used at the wire only.
-Tests pass a :class:`ManualClock` and advance it by hand.
+Tests pass a :class:`ManualClock` and advance it by hand.  In the in-process loop
+(``gcs_tools.inprocess``) every peer is a script in the same process on the same
+clock, so the face is given the loop's clock instead: one frame period per frame,
+simulated seconds, and the rates and time-outs count those.
 """
 
 from __future__ import annotations

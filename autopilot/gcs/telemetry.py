@@ -8,8 +8,9 @@ on the link it came from (``-1`` stops it, ``0`` restores the default),
 MAV_CMD_GET_MESSAGE_INTERVAL answers MESSAGE_INTERVAL, and
 MAV_CMD_REQUEST_MESSAGE sends one message once.
 
-Rates are on the wall clock (see :mod:`.clock`); the timestamps inside are the
-plant's simulated time.  :meth:`TelemetryService.tick` is called every loop
+Rates are on the face's clock (see :mod:`.clock`: the wall clock, or the
+simulated one in the in-process loop); the timestamps inside are the plant's
+simulated time.  :meth:`TelemetryService.tick` is called every loop
 turn and costs one comparison until something is due.
 
 :class:`VehicleView` turns the autopilot's state into the messages; a stream
@@ -432,7 +433,7 @@ class MessageSource(Protocol):
 
 
 class TelemetryService:
-    """Per-link message intervals, scheduled on the wall clock."""
+    """Per-link message intervals, scheduled on the face's clock."""
 
     def __init__(self, clock, out, view: MessageSource, links: dict[int, str]):
         self.clock = clock

@@ -1,14 +1,14 @@
-"""Closed loop over real UDP in lockstep: the plant as a process (``python -m sitl --lockstep``).
+"""Closed loop over real UDP in lockstep.
 
 Two ways to fly it:
 
-- :class:`UdpFlight`: the autopilot object in the test process on its real HIL
-  socket; the test scripts the Commander per frame (frame hook) exactly as the
-  MAVLink face would call it.  Used until the MAVLink face (``autopilot.gcs``)
-  exists, and for the scripted timing of the paper's tests.
-- :class:`MavlinkFlight`: the autopilot as a process too (``python -m autopilot``),
-  driven only through MAVLink on its API port 14540+i (pymavlink), truth read
-  from the plant's log.  Needs ``autopilot.gcs``; the tests skip without it.
+- :class:`UdpFlight`: the plant as a process (``python -m sitl --lockstep``) and the
+  autopilot object in the test process on its real HIL socket; the test scripts the
+  Commander per frame (frame hook) exactly as the MAVLink face would call it, for the
+  scripted timing of the paper's tests.
+- :class:`MavlinkFlight`: the vehicle as users start it, through the pytest plugin's
+  :class:`gcs_tools.testing.SitlVehicle` (``quadsitl up --lockstep``), driven only
+  through MAVLink on its API port 14540+i (pymavlink), truth read from the plant's log.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 from pymavlink.dialects.v20 import all as mavlink
 
-from gcs_tools.testing import InstanceLease
+from gcs_tools.testing import SitlVehicle
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -166,28 +166,26 @@ PX4_MODES = {"altitude": (2, 0), "position": (3, 0), "mission": (4, 4), "hold": 
 
 
 class MavlinkFlight:
-    """Plant and autopilot as two processes; the test is a ground station on 14540+i."""
+    """The plugin's vehicle (:class:`gcs_tools.testing.SitlVehicle`: ``quadsitl up --lockstep
+    --estimator truth``), and the test a pymavlink ground station on its API port 14540+i.
+
+    ``instance`` is kept for the tests' names only: the vehicle leases a free instance.
+    ``autopilot_args`` go to the autopilot, ``speed`` paces the lockstep, ``connect=False``
+    leaves the API port to another client (MAVSDK).
+    """
 
     def __init__(self, run_dir: Path, instance: int, *, initial_state: dict | None = None,
                  autopilot_args: tuple = (), speed: float | None = None,
                  connect: bool = True):
         from pymavlink import mavutil
-        # an instance of its own (locked until exit): ``instance`` is only a preference
-        # kept for the tests' log names
-        self._lease = InstanceLease()
-        instance = self._lease.instance
-        self.instance = instance
         self.run_dir = Path(run_dir)
-        plant_args = ("--speed", str(speed)) if speed else ()
-        self.plant = PlantProc(run_dir, *plant_args, initial_state=initial_state,
-                               port=4560, instance=instance)
-        self.ap_args = [sys.executable, "-m", "autopilot", "--instance", str(instance),
-                        "--estimator", "truth", "--run-dir", str(self.run_dir),
-                        "--state-dir", str(self.run_dir / "state"),
-                        *(["--start-airborne"] if initial_state else []), *autopilot_args]
+        self.vehicle = SitlVehicle(
+            self.run_dir, estimator="truth", initial_state=initial_state, speed=speed,
+            up_args=tuple(f"--autopilot-arg={a}" for a in autopilot_args))
+        self.plant = self.vehicle              # truth(): the plant's truth log
+        self.instance = None
         self.mavutil = mavutil
         self.connect = connect              # False: another client (MAVSDK) takes the port
-        self.ap = None
         self.link = None
         self.t_boot_ms = 0
         self.last = {}
@@ -200,29 +198,22 @@ class MavlinkFlight:
         self.reached: list[int] = []
 
     def __enter__(self):
-        self.plant.__enter__()
-        self.ap_log = open(self.run_dir / "autopilot.log", "w")
-        self.ap = subprocess.Popen(self.ap_args, stdout=self.ap_log, stderr=subprocess.STDOUT,
-                                   env=_env(), cwd=REPO)
+        self.vehicle.start()
+        self.instance = self.vehicle.instance
         if self.connect:
-            self.link = self.mavutil.mavlink_connection(
-                f"udpin:127.0.0.1:{14540 + self.instance}", source_system=255,
-                source_component=190)
-            self.wait("HEARTBEAT", 120.0)
+            try:
+                self.link = self.mavutil.mavlink_connection(
+                    self.vehicle.pymavlink_url, source_system=255, source_component=190)
+                self.wait("HEARTBEAT", 120.0)
+            except BaseException:
+                self.__exit__(None, None, None)
+                raise
         return self
 
     def __exit__(self, *exc):
-        if self.ap and self.ap.poll() is None:
-            self.ap.terminate()
-            try:
-                self.ap.wait(20)
-            except subprocess.TimeoutExpired:
-                self.ap.kill()
-        self.ap_log.close()
         if self.link:
             self.link.close()
-        self.plant.__exit__(*exc)
-        self._lease.release()
+        self.vehicle.close()
 
     # --- link -------------------------------------------------------------------------------
     def _heartbeat_due(self):
@@ -282,6 +273,11 @@ class MavlinkFlight:
             if each:
                 each()
             self.pump(0.005)
+
+    def run_for(self, seconds: float, timeout: float = 120.0, each=None):
+        """Wait until ``seconds`` more of simulated time have passed (the vehicle runs from
+        its start, before the test's link is up: a test's timeline counts from now)."""
+        self.wait_sim(self.sim_s + seconds, timeout, each)
 
     def command(self, cmd: int, *params, timeout: float = 10.0) -> int:
         p = list(params) + [0.0] * (7 - len(params))

@@ -107,15 +107,17 @@ def test_operator_mode_paper_4_2(tmp_path):
     if MAVLINK:
         # paced at 2x real time: the sticks are sent on the wall clock
         with MavlinkFlight(tmp_path, 31, initial_state=AIRBORNE_10M, speed=2.0) as m:
-            m.wait_sim(1.0, each=lambda: m.manual(0, 0, 500, 0))
+            # the vehicle holds from its start: the test's clock starts when it connects
+            t0 = m.sim_s
+            m.wait_sim(t0 + 1.0, each=lambda: m.manual(0, 0, 500, 0))
             m.manual(0, 0, 500, 0)
             assert m.set_mode("position") == ACCEPTED
-            m.wait_sim(7.0, each=lambda: m.manual(143, 0, 500, 0))   # 143/1000·35° = 5°
+            m.wait_sim(t0 + 7.0, each=lambda: m.manual(143, 0, 500, 0))   # 143/1000·35° = 5°
             release = m.sim_s
-            m.wait_sim(14.0, each=lambda: m.manual(0, 0, 500, 0))
+            m.wait_sim(t0 + 14.0, each=lambda: m.manual(0, 0, 500, 0))
         t, p, v = truth_arrays(m.plant.truth())
-        k = t <= 14.0
-        check_operator_4_2(t[k], p[k], v[k], release_s=release)
+        k = (t >= t0) & (t <= t0 + 14.0)
+        check_operator_4_2(t[k] - t0, p[k], v[k], release_s=release - t0)
         return
     f = UdpFlight(tmp_path, initial_state=AIRBORNE_10M, start_airborne=True)
     st = {}
@@ -155,9 +157,9 @@ def test_automatic_mode_paper_4_3(tmp_path):
         with MavlinkFlight(tmp_path, 32, initial_state=AIRBORNE_10M) as m:
             m.wait("HOME_POSITION", 60)                    # global items need home
             assert m.upload_mission(paper_4_3_items()) == mavlink.MAV_MISSION_ACCEPTED
-            m.wait_sim(1.0)
+            m.run_for(1.0)
             assert m.set_mode("mission") == ACCEPTED
-            m.wait_sim(29.0)
+            m.run_for(28.0)
             m.wait("MISSION_ITEM_REACHED", 10.0, lambda r: r.seq == 3)
         assert m.reached == [1, 3]
         check_profile_4_3(*truth_arrays(m.plant.truth()))
@@ -230,10 +232,12 @@ def test_four_waypoint_mission_return_lands_home_and_disarms(tmp_path):
         with MavlinkFlight(tmp_path, 33) as m:
             m.wait("HOME_POSITION", 60)
             assert m.upload_mission(square_items()) == mavlink.MAV_MISSION_ACCEPTED
-            m.wait_sim(1.0)
+            m.run_for(1.0)
             assert m.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
             assert m.command(mavlink.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
-            m.wait("HEARTBEAT", 200, lambda h: h.get_srcComponent() == 1 and h.rx_sim_s > 10 and
+            t_go = m.sim_s
+            m.wait("HEARTBEAT", 200, lambda h: h.get_srcComponent() == 1 and
+                   h.rx_sim_s > t_go + 10 and
                    not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         t, p, v = truth_arrays(m.plant.truth())
         assert m.reached == [0, 1, 2, 3, 4, 5]
@@ -278,9 +282,9 @@ def test_loiter_turns_helix(tmp_path):
         with MavlinkFlight(tmp_path, 34, initial_state=AIRBORNE_10M) as m:
             m.wait("HOME_POSITION", 60)
             assert m.upload_mission(helix_items()) == mavlink.MAV_MISSION_ACCEPTED
-            m.wait_sim(0.5)
+            m.run_for(0.5)
             assert m.set_mode("mission") == ACCEPTED
-            m.wait_sim(44.0)
+            m.run_for(43.5)
         t, p, v = truth_arrays(m.plant.truth())
         speed = np.linalg.norm(v, axis=1)
         # the turns: from the stop at the circle's entry point (5, 0) to the end
@@ -307,10 +311,12 @@ def test_gps_failure_lands_in_place_and_disarms(tmp_path):
     delay = DEFAULTS["COM_POS_FS_DELAY"]
     if MAVLINK:
         with MavlinkFlight(tmp_path, 35, initial_state=start) as m:
-            m.wait_sim(1.0)
+            m.run_for(1.0)
             assert m.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SENSOR_GPS,
                              mavlink.FAILURE_TYPE_OFF, 0) == ACCEPTED
-            m.wait("HEARTBEAT", 120, lambda h: h.get_srcComponent() == 1 and h.rx_sim_s > 3 and
+            t_off = m.sim_s
+            m.wait("HEARTBEAT", 120, lambda h: h.get_srcComponent() == 1 and
+                   h.rx_sim_s > t_off + 2 and
                    not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         t_inject = m.plant_event_time("gps failure: off")
         ctl = m.control()
@@ -345,11 +351,11 @@ def test_battery_low_returns(tmp_path):
     start = {"position_ned_m": [5.0, 0.0, -5.0], "airborne": True}
     if MAVLINK:
         with MavlinkFlight(tmp_path, 36, initial_state=start) as m:
-            m.wait_sim(1.0)
+            m.run_for(1.0)
             # the plant's SIM_BAT_SOC, routed through the autopilot to the plant component
             m.link.mav.param_set_send(1 + m.instance, 25, b"SIM_BAT_SOC", 0.12,
                                       mavlink.MAV_PARAM_TYPE_REAL32)
-            m.wait_sim(4.0)
+            m.run_for(3.0)
         t_set = m.plant_event_time("SIM_BAT_SOC")
         ctl = m.control()
         t_ret = return_started(ctl, t_set)
@@ -383,7 +389,7 @@ def test_ground_station_heartbeat_loss_returns(tmp_path):
         with MavlinkFlight(tmp_path, 37, initial_state=start, speed=1.0) as m:
             m.link.mav.param_set_send(1 + m.instance, 1, b"COM_DL_LOSS_T", timeout,
                                       mavlink.MAV_PARAM_TYPE_REAL32)
-            m.wait_sim(2.0)
+            m.run_for(2.0)
             m.send_heartbeats = False
             t_stop = m.sim_s
             m.wait_sim(t_stop + timeout + 2.0)
@@ -427,10 +433,11 @@ def test_ground_station_heartbeat_loss_returns(tmp_path):
 def test_arming_refused_with_a_reason(tmp_path):
     if MAVLINK:
         with MavlinkFlight(tmp_path, 38) as m:
-            m.wait_sim(0.5)
+            m.run_for(0.5)
             m.link.mav.param_set_send(1 + m.instance, 25, b"SIM_BAT_SOC", 0.1,
                                       mavlink.MAV_PARAM_TYPE_REAL32)
-            m.wait_sim(2.0)
+            # the pilot sees the charge drop, then tries to arm
+            m.wait("BATTERY_STATUS", 10, lambda b: 0 <= b.battery_remaining <= 10)
             assert m.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != ACCEPTED
             m.wait("STATUSTEXT", 10, lambda s: "Arming denied" in s.text)
         assert any("Arming denied" in s and "battery" in s for s in m.texts)

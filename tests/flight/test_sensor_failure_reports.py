@@ -1,19 +1,24 @@
 """Every sensor failure injected through the autopilot is answered once, announced by
 STATUSTEXT, clears its SYS_STATUS health bit, and is announced again when it clears.
 
-Plant and autopilot as processes (lockstep, truth estimator, on the ground: no flight
-is needed); the test is the ground station on the autopilot's API port.
+The test is a ground station on the face's API link (14540+i over UDP) in the
+in-process loop (:class:`gcs_tools.inprocess.InProcessLoop`: plant, autopilot and
+face as objects in this process, truth estimator, on the ground: no flight is
+needed).  It sends and receives the same MAVLink bytes as over UDP, through memory,
+and waits on simulated time: the face's clock is the loop's, which advances one
+frame period per frame.
 """
 
 from __future__ import annotations
 
-import time
-
-import pytest
 from pymavlink.dialects.v20 import all as M
 
+from autopilot.gcs.commands import PlantCommand
+from autopilot.gcs.telemetry import DEFAULT_RATES_HZ, VehicleView
 from autopilot.sensor_failures import SensorFailures, decode
-from flight_procs import MavlinkFlight, gcs_available
+from gcs_tools.inprocess import InProcessLoop
+from gcs_tools.statustext import StatusTextJoiner
+from sitl.plant import Rates
 
 CASES = [  # (failure unit, failure type, label, kind, SYS_STATUS bit)
     (M.FAILURE_UNIT_SENSOR_BARO, M.FAILURE_TYPE_STUCK, "Barometer", "stuck",
@@ -28,6 +33,22 @@ CASES = [  # (failure unit, failure type, label, kind, SYS_STATUS bit)
      M.MAV_SYS_STATUS_SENSOR_GPS),
 ]
 
+# How long to wait after an injection, in simulated seconds (the face's clock in the
+# loop is the simulated one: its telemetry and its health window count on it).
+# The plant carries out the command at once and tells the autopilot in its next
+# SIM_FAIL word (sent with BATTERY_STATUS, every 1/battery_hz = 0.1 s); the
+# announcement goes out on that turn.  The health bits a SYS_STATUS carries are
+# recomputed at most every HEALTH_WINDOW_S (0.5 s), so every report sent 0.1 + 0.5 s
+# after the injection has the new state, and the 1 Hz SYS_STATUS stream sends one
+# within a period after that: 1.6 s.  One more period is margin for what that leaves
+# out (the stream's send budget spreading a second's boundary over a few frames) and
+# outlasts the plant command's 1.5 s time-out, so a second ACK (FAILED) would be seen.
+SIM_FAIL_PERIOD_S = 1.0 / Rates().battery_hz
+SYS_STATUS_PERIOD_S = 1.0 / DEFAULT_RATES_HZ["api"]["SYS_STATUS"]
+WAIT_S = SIM_FAIL_PERIOD_S + VehicleView.HEALTH_WINDOW_S + 2 * SYS_STATUS_PERIOD_S
+assert WAIT_S > PlantCommand.timeout_s
+READ_EVERY_S = 0.1          # the ground link's queue is read every 0.1 s of simulated time
+
 
 def test_failure_word_decodes_and_announces_changes_once():
     f = SensorFailures()
@@ -41,50 +62,61 @@ def test_failure_word_decodes_and_announces_changes_once():
     assert f.update(4 << 16) == [(6, "Barometer recovered")]
 
 
-def _capture(m):
-    """Every COMMAND_ACK the link receives (the flight's pump keeps only the last of a
-    kind per batch, which could hide an IN_PROGRESS before the final ACK)."""
-    acks = []
-    recv = m.link.recv_match
+class _Heard:
+    """Everything the ground link receives: every COMMAND_ACK (an IN_PROGRESS before the
+    final ACK, or a second ACK, would show), whole STATUSTEXTs, every SYS_STATUS."""
 
-    def recv_match(*args, **kw):
-        msg = recv(*args, **kw)
-        if msg is not None and msg.get_type() == "COMMAND_ACK":
-            acks.append(msg)
-        return msg
+    def __init__(self, link):
+        self.acks, self.texts, self.status = [], [], []
+        self._joiner = StatusTextJoiner()
+        link.add_listener(self)
 
-    m.link.recv_match = recv_match
-    return acks
-
-
-def _run(m, until_wall):
-    status = []
-    while time.monotonic() < until_wall:
-        m.pump(0.02)
-        msg = m.last.pop("SYS_STATUS", None)
-        if msg is not None:
-            status.append(msg)
-    return status
+    def __call__(self, m):
+        kind = m.get_type()
+        if kind == "COMMAND_ACK":
+            self.acks.append(m)
+        elif kind == "STATUSTEXT":
+            self.texts.extend(text for _, text in self._joiner.feed(m))
+        elif kind == "SYS_STATUS":
+            self.status.append(m)
 
 
-@pytest.mark.skipif(not gcs_available(), reason="needs autopilot.gcs")
+def _run(loop, link, seconds: float) -> None:
+    """Advance the simulation by ``seconds``, reading the ground link every READ_EVERY_S."""
+    t0 = loop.time_s
+    for k in range(1, round(seconds / READ_EVERY_S) + 1):
+        assert loop.run_to(t0 + k * READ_EVERY_S) == "time reached"
+        link.recv()                      # timeout 0: the face's clock stays simulated time
+
+
 def test_each_injected_failure_is_answered_once_announced_and_unhealthy(tmp_path):
-    with MavlinkFlight(tmp_path, 37) as m:
-        m.wait("SYS_STATUS", 60, lambda s: s.onboard_control_sensors_health
-               & M.MAV_SYS_STATUS_SENSOR_GPS)
-        sysid = 1 + m.instance
-        acks = _capture(m)
+    with InProcessLoop.build(estimator="truth", run_dir=tmp_path) as loop:
+        # the premise of WAIT_S: the face's rates and health window count loop seconds
+        assert loop.face.telemetry.clock is loop.clock and loop.face.view.clock is loop.clock
+        link = loop.ground()
+        heard = _Heard(link)
+        for _ in range(600):                         # up to 60 s: GPS fix, estimate ready
+            if any(s.onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_GPS
+                   for s in heard.status):
+                break
+            _run(loop, link, READ_EVERY_S)
+        else:
+            raise AssertionError(f"no healthy GPS in SYS_STATUS by t={loop.time_s:.1f} s")
+        sysid = loop.ap.system_id
         for unit, kind, label, word, bit in CASES:
             for typ, expect_text, healthy in ((kind, f"Sensor failure: {label} {word}", False),
                                               (M.FAILURE_TYPE_OK, f"{label} recovered", True)):
-                acks.clear()
-                n_texts = len(m.texts)
-                m.link.mav.command_long_send(sysid, 1, M.MAV_CMD_INJECT_FAILURE, 0, unit, typ,
-                                             0, 0, 0, 0, 0)
-                # SYS_STATUS is 1 Hz (wall); its health window 0.5 s: 3 s covers two reports
-                status = _run(m, time.monotonic() + 3.0)
-                got = [a.result for a in acks if a.command == M.MAV_CMD_INJECT_FAILURE]
+                heard.acks.clear()
+                n_texts, n_status = len(heard.texts), len(heard.status)
+                link.mav.command_long_send(sysid, 1, M.MAV_CMD_INJECT_FAILURE, 0, unit, typ,
+                                           0, 0, 0, 0, 0)
+                _run(loop, link, WAIT_S)
+                got = [a.result for a in heard.acks if a.command == M.MAV_CMD_INJECT_FAILURE]
                 assert got == [M.MAV_RESULT_ACCEPTED], (label, typ, got)
-                assert expect_text in m.texts[n_texts:], (label, m.texts[n_texts:])
+                texts = heard.texts[n_texts:]
+                assert expect_text in texts, (label, texts)
+                status = heard.status[n_status:]
                 assert status, "no SYS_STATUS"
                 assert bool(status[-1].onboard_control_sensors_health & bit) is healthy, label
+        # simulated seconds were what the face counted (no recv() time-out moved its clock)
+        assert abs(loop.clock() - loop.time_s) < 1e-6, (loop.clock(), loop.time_s)
