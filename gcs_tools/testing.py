@@ -70,6 +70,10 @@ STOP_TIMEOUT_S = 20.0
 # PX4's layout allows instances 0..39; 10 is skipped because its API port is 14550,
 # the ground-station port; 0 is left to the user's own `quadsitl up`.
 INSTANCES = [i for i in range(1, 40) if i != 10]
+# Leased vehicles look here first: the top of the range, away from the low instances a
+# user's own ``quadsitl up`` (0, --instances N from 0) and fixed-instance tests use, so
+# that a leased vehicle seldom makes one of those wait for its lock.
+LEASE_FIRST = [i for i in INSTANCES if i >= 30]
 PORT_BASES = {"plant HIL": 4560, "ground-station link": 18570, "API link": 14580,
               "API remote": 14540}
 
@@ -106,7 +110,8 @@ def instance_ports(instance: int) -> dict[str, int]:
 class InstanceLease:
     """An instance number held under an exclusive lock until :meth:`release`.
 
-    ``InstanceLease()`` takes the first free instance (locked by nobody, its ports free).
+    ``InstanceLease()`` takes a free instance (locked by nobody, its ports free), from
+    :data:`LEASE_FIRST` if one is free there, else from the rest of :data:`INSTANCES`.
     ``InstanceLease(instance=N)`` waits up to ``wait_s`` for instance N's lock: for a
     launch that must use N (a fixed port in a test, ``--instances 3`` taking 0..2), so
     that no lease-taking vehicle is started on N meanwhile (pytest-xdist workers)."""
@@ -121,9 +126,9 @@ class InstanceLease:
             return
         # start the scan at a place of this process's own, so that workers starting
         # together rarely contend for the same lock
-        start = os.getpid() % len(INSTANCES)
-        for k in range(len(INSTANCES)):
-            i = INSTANCES[(start + k) % len(INSTANCES)]
+        start = os.getpid() % len(LEASE_FIRST)
+        rest = [i for i in INSTANCES if i not in LEASE_FIRST]
+        for i in LEASE_FIRST[start:] + LEASE_FIRST[:start] + rest:
             fd = os.open(lock_dir / f"instance{i}.lock", os.O_RDWR | os.O_CREAT, 0o666)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -355,7 +360,8 @@ class SitlVehicle:
         once the vehicle runs).
     instance
         Run as this instance (its ports 4560+i, 14540+i, ...), waiting for its lock if
-        another vehicle holds it; default: the first free one.
+        another vehicle holds it; default: a free one, from the top of the range (30-39)
+        first.
     state_dir
         The autopilot's state directory (its saved parameters), default
         ``RUN_DIR/state``; two vehicles given the same one share their parameters, as two
