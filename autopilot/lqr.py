@@ -63,6 +63,7 @@ and docs/model.md §8 specify (their quoted poles are continuous ones).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -120,8 +121,9 @@ class ModeLayout:
     def n(self) -> int:
         return len(self.plant_states) + len(self.integrated)
 
-    @property
+    @cached_property
     def state_names(self) -> tuple[str, ...]:
+        # cached: every frame's gains (autopilot.schedule.Schedule.gains) carry them
         return (tuple(STATE_NAMES[k] for k in self.plant_states)
                 + tuple(f"int_{STATE_NAMES[k]}" for k in self.integrated))
 

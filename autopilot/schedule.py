@@ -28,6 +28,7 @@ import math
 import os
 import tempfile
 import time
+from bisect import bisect_right
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib.metadata import version
@@ -73,13 +74,18 @@ class ModeGains:
         return u if v_bus is None else np.clip(u, 0.0, v_bus)
 
 
-def _interp_weights(grid: np.ndarray, value: float) -> tuple[int, int, float, bool]:
-    """Cell (i, i+1) and weight of grid[i+1] for linear interpolation, clamped."""
-    if len(grid) == 1:
-        return 0, 0, 0.0, value != grid[0]
-    clamped = value < grid[0] or value > grid[-1]
-    v = min(max(value, grid[0]), grid[-1])
-    i = int(np.clip(np.searchsorted(grid, v, side="right") - 1, 0, len(grid) - 2))
+def _interp_weights(grid, value: float) -> tuple[int, int, float, bool]:
+    """Cell (i, i+1) and weight of grid[i+1] for linear interpolation, clamped.
+
+    ``grid`` is ascending, a sequence of floats (the schedule passes a list: this runs
+    every frame the working point moves, and plain floats are 5 times faster here)."""
+    n = len(grid)
+    lo, hi = grid[0], grid[-1]
+    if n == 1:
+        return 0, 0, 0.0, value != lo
+    clamped = value < lo or value > hi
+    v = min(max(value, lo), hi)
+    i = min(max(bisect_right(grid, v) - 1, 0), n - 2)
     w = (v - grid[i]) / (grid[i + 1] - grid[i])
     return i, i + 1, float(w), clamped
 
@@ -94,6 +100,8 @@ class Schedule:
                  A, B, x0, gains, poles, meta):
         self.speeds = np.asarray(speeds, float)
         self.climbs = np.asarray(climbs, float)
+        self._grid = (self.speeds.tolist(), self.climbs.tolist())   # for gains(), per frame
+        self._packed: dict[str, np.ndarray] = {}                     # mode -> see _pack
         self.roll = roll                  # (nV, nZ), rad
         self.pitch = pitch                # (nV, nZ), rad
         self.omega = omega                # (nV, nZ, 4), rad/s
@@ -118,17 +126,30 @@ class Schedule:
         if not (math.isfinite(speed_m_s) and math.isfinite(climb_m_s)):
             raise ValueError(f"working point must be finite, got V = {speed_m_s!r}, "
                              f"Vz = {climb_m_s!r}")
-        i0, i1, a, ca = _interp_weights(self.speeds, speed_m_s)
-        j0, j1, b, cb = _interp_weights(self.climbs, climb_m_s)
-        cell = [((i0, j0), (1 - a) * (1 - b)), ((i1, j0), a * (1 - b)),
-                ((i0, j1), (1 - a) * b), ((i1, j1), a * b)]
-        K = sum(w * self.K[mode][ij] for ij, w in cell)
-        x16 = sum(w * self.x0[ij] for ij, w in cell)
-        u0 = sum(w * self.voltage[ij] for ij, w in cell)
-        V = (1 - a) * self.speeds[i0] + a * self.speeds[i1]
-        Vz = (1 - b) * self.climbs[j0] + b * self.climbs[j1]
+        speeds, climbs = self._grid
+        i0, i1, a, ca = _interp_weights(speeds, speed_m_s)
+        j0, j1, b, cb = _interp_weights(climbs, climb_m_s)
+        w00, w10, w01, w11 = (1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b
+        # K, x0 and u0 of the four corners side by side: one weighted sum for the three
+        packed = self._packed.get(mode)
+        if packed is None:
+            packed = self._packed[mode] = self._pack(mode)
+        m = (w00 * packed[i0, j0] + w10 * packed[i1, j0] + w01 * packed[i0, j1]
+             + w11 * packed[i1, j1])
+        nk = 4 * lay.n
+        K = m[:nk].reshape(4, lay.n)
+        x16, u0 = m[nk:nk + N_CTRL], m[nk + N_CTRL:]
+        V = (1 - a) * speeds[i0] + a * speeds[i1]
+        Vz = (1 - b) * climbs[j0] + b * climbs[j1]
         return ModeGains(mode, lay.state_names, K, mode_state(mode, x16), u0,
                          float(V), float(Vz), bool(ca or cb))
+
+    def _pack(self, mode: str) -> np.ndarray:
+        """(nV, nZ, 4n + 16 + 4): K (row by row), x0 and the trim voltages at each point."""
+        K = np.asarray(self.K[mode], float)
+        nv, nz = K.shape[:2]
+        return np.concatenate([K.reshape(nv, nz, -1), np.asarray(self.x0, float),
+                               np.asarray(self.voltage, float)], axis=2)
 
     def summary(self, poles: bool = True, gains: bool = False) -> dict:
         """Everything ``quadsitl design`` prints, as plain JSON-able data."""

@@ -18,7 +18,7 @@ import pytest
 import scipy.linalg
 
 from autopilot.design import (MODES, STATE_NAMES, DesignWeights, bryson, controller_state_from_sim,
-                              design_schedule, layout, linearize, lqr_gain, mode_system,
+                              design_schedule, layout, linearize, lqr_gain, mode_state, mode_system,
                               sim_state_from_controller, simulate_closed_loop)
 from sitl.model import DEFAULT_VEHICLE, Model, default_env, make_state
 from sitl.model.frames import dcm_br_from_e123, dcm_from_quat, e123_from_dcm_br, quat_from_dcm
@@ -257,6 +257,38 @@ def test_gains_at_nodes_and_interpolation(schedule, model):
     g = schedule.gains("operator", 5.0, -3.0)
     assert g.clamped and (g.speed_m_s, g.climb_m_s) == (3.0, -1.0)
     np.testing.assert_array_equal(g.K, schedule.K["operator"][3, 0])
+
+
+def test_gains_are_the_bilinear_blend_of_the_four_corners(schedule):
+    """Schedule.gains against the blend written out: K, x0 and u0 of the cell's four
+    corners, weighted by the distances along the grid, the point clamped to the grid
+    first.  Four products summed: each entry within 4 rounding errors of the largest
+    corner value (the weights sum to 1)."""
+    rng = np.random.default_rng(7)
+    speeds, climbs = schedule.speeds, schedule.climbs
+    eps = np.finfo(float).eps
+    for mode in schedule.K:
+        for _ in range(200):
+            V = float(rng.uniform(speeds[0] - 1.0, speeds[-1] + 1.0))
+            Vz = float(rng.uniform(climbs[0] - 1.0, climbs[-1] + 1.0))
+            g = schedule.gains(mode, V, Vz)
+            v, vz = np.clip(V, speeds[0], speeds[-1]), np.clip(Vz, climbs[0], climbs[-1])
+            i = min(int(np.searchsorted(speeds, v, side="right")) - 1, len(speeds) - 2)
+            j = min(int(np.searchsorted(climbs, vz, side="right")) - 1, len(climbs) - 2)
+            a = (v - speeds[i]) / (speeds[i + 1] - speeds[i])
+            b = (vz - climbs[j]) / (climbs[j + 1] - climbs[j])
+            w = {(i, j): (1 - a) * (1 - b), (i + 1, j): a * (1 - b),
+                 (i, j + 1): (1 - a) * b, (i + 1, j + 1): a * b}
+            for got, table in ((g.K, schedule.K[mode]), (g.u0, schedule.voltage)):
+                want = sum(wk * table[k] for k, wk in w.items())
+                scale = max(np.max(np.abs(table[k])) for k in w)
+                np.testing.assert_allclose(got, want, rtol=0, atol=4 * eps * scale)
+            x16 = sum(wk * schedule.x0[k] for k, wk in w.items())
+            want_x0 = mode_state(mode, x16)
+            np.testing.assert_allclose(g.x0, want_x0, rtol=0,
+                                       atol=4 * eps * np.max(np.abs(schedule.x0)))
+            assert g.clamped == (V != v or Vz != vz)
+            assert (g.speed_m_s, g.climb_m_s) == pytest.approx((v, vz), abs=1e-12)
 
 
 def test_working_point_change_is_bumpless(schedule):
