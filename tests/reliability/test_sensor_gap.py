@@ -1,26 +1,30 @@
 """Sensor gaps are noticed and flown safely (issue 18, defect 2).
 
-``quadsitl up --lockstep`` over real UDP; the plant's ``SIM_DROP_FOR`` sends no frames
-for 0.2, 1 or 3 simulated seconds while the vehicle hovers.  The plant runs on without
-waiting: the motors hold the last command for the actuator time-out (0.5 s) and then
-get zero, so the vehicle falls for the rest of the gap.  The autopilot sees the step in
+The vehicle in lockstep (the in-process loop: plant, autopilot and face in one process,
+the same MAVLink bytes as over UDP, on simulated time); the test is a ground station on
+the API link, and the plant's ``SIM_DROP_FOR`` sends no frames for 0.2, 1 or 3
+simulated seconds while the vehicle hovers.  The plant runs on without waiting: the
+motors hold the last command for the actuator time-out (0.5 s) and then get zero, so
+the vehicle falls for the rest of the gap.  The autopilot sees the step in
 ``time_usec`` when frames resume; it must say so (STATUSTEXT, SYS_STATUS degraded),
 hold, and never reach the ground faster than 1 m/s; 2 s after the frames resume its
 estimate is within 0.5 m of the truth (on the EKF: of where its measurements put the
 vehicle, see the test).  Each case is flown on the plant's truth and the 1 s one on the
 EKF too, whose covariances grow across the gap (autopilot/estimator.py, "Sensor gaps").
+The same gaps over real processes in real time: ``tests/sitl/test_realtime_hil.py``.
 """
 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import all as mavlink
 
-from gcs.sim import Sim
+from gcs_tools.scenarios.session import InProcessSession, ScenarioError
+from gcs_tools.statustext import StatusTextJoiner
 from sitl.plant import DEFAULT_HOME
 
 EARTH_RADIUS_M = 6371000.0      # the plant's sphere (sitl/sensors.py), for its GPS readings
@@ -29,62 +33,56 @@ M = mavlink
 ACTUATOR_TIMEOUT_S = 0.5          # the plant's default
 
 
-def _sim_time(g, sim) -> float | None:
-    g.mav.param_request_read_send(sim.sysid, 25, b"SIM_TIME", -1)
-    p = g.recv("PARAM_VALUE", 3.0, lambda m: m.param_id == "SIM_TIME", comp=25)
-    return None if p is None else p.param_value
+SETTLE_S = 30.0                   # hover before the gap, simulated seconds
+AFTER_S = 8.0                     # flown after the gap ends
 
 
-def fly_gap(run_dir, instance: int, gap_s: float, height_m: float, estimator: str):
-    sim = Sim(run_dir, instance, estimator=estimator)
-    seen = {"texts": [], "sys_status": []}
-    with sim:
-        g = sim.gcs()
-        assert g.recv("HEARTBEAT", 20.0) is not None, sim.logs()
-        g.mav.param_set_send(sim.sysid, 1, b"MIS_TAKEOFF_ALT", height_m, M.MAV_PARAM_TYPE_REAL32)
-        assert g.recv("PARAM_VALUE", 3.0, lambda p: p.param_id == "MIS_TAKEOFF_ALT")
-        # as on PX4: NAV_TAKEOFF selects Takeoff, arming then climbs to MIS_TAKEOFF_ALT
-        deadline = time.monotonic() + 120.0
+def fly_gap(run_dir, seed: int, gap_s: float, height_m: float, estimator: str):
+    """Take off to ``height_m``, hover, drop the frames for ``gap_s``, fly on ``AFTER_S``:
+    what the ground station saw, with the truth and control logs."""
+    seen = {"texts": [], "sys_status": [], "mode": None}
+    joiner = StatusTextJoiner()
+
+    def listen(m):
+        kind = m.get_type()
+        if kind == "STATUSTEXT":
+            seen["texts"].extend(text for _, text in joiner.feed(m))
+        elif kind == "SYS_STATUS":
+            seen["sys_status"].append(m)
+        elif kind == "HEARTBEAT" and m.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
+            seen["mode"] = mavutil.mode_string_v10(m)
+
+    with InProcessSession(run_dir, estimator=estimator, seed=seed) as s:
+        s.link.add_listener(listen)
+        s.set_param("MIS_TAKEOFF_ALT", height_m)
+        # as on PX4: NAV_TAKEOFF selects Takeoff, arming then climbs to MIS_TAKEOFF_ALT;
+        # the EKF needs a while on the ground to be armable
         for command, params in ((M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan,
                                                          math.nan, math.nan)),
                                 (M.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0, 0, 0, 0, 0, 0))):
-            ack = None
-            while time.monotonic() < deadline:    # the EKF needs a while to be armable
-                ack = g.command(command, *params)
-                if ack is not None and ack.result == M.MAV_RESULT_ACCEPTED:
+            for _ in range(120):
+                try:
+                    s.command(command, *params)
                     break
-                g.drain(1.0)
-            assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, sim.logs()
+                except ScenarioError:
+                    s.wait_until(s.t_s + 1.0)
+            else:
+                raise AssertionError(f"command {command} refused for 120 s: {seen['texts']}")
         # 1 m below: the EKF hovers up to a few dm off its reference height (issue 19 item 4)
-        up = g.wait(lambda p: p.relative_alt > (height_m - 1.0) * 1000, 300.0,
-                    "GLOBAL_POSITION_INT")
-        assert up is not None, sim.logs()
-        g.drain(2.0)                               # settle in hover (~30 simulated s)
-        t_drop = _sim_time(g, sim)
-        g.mav.param_set_send(sim.sysid, 25, b"SIM_DROP_FOR", gap_s, M.MAV_PARAM_TYPE_REAL32)
-        assert g.recv("PARAM_VALUE", 3.0, lambda p: p.param_id == "SIM_DROP_FOR", comp=25)
-        t_end = t_drop + gap_s + 8.0
-        while True:
-            m = g.recv(["STATUSTEXT", "SYS_STATUS", "HEARTBEAT"], 1.0)
-            if m is not None and m.get_type() == "STATUSTEXT":
-                seen["texts"].append(m.text)
-            elif m is not None and m.get_type() == "SYS_STATUS":
-                seen["sys_status"].append(m)
-            elif m is not None and m.get_type() == "HEARTBEAT":
-                seen["mode"] = mavutil_mode(m)
-            now = _sim_time(g, sim) if m is None or m.get_type() == "HEARTBEAT" else None
-            if now is not None and now > t_end:
+        for _ in range(300):
+            pos = s.latest.get("GLOBAL_POSITION_INT")
+            if pos is not None and pos.relative_alt > (height_m - 1.0) * 1000:
                 break
-            assert sim.alive(), sim.logs()
-        g.close()
+            s.wait_until(s.t_s + 1.0)
+        else:
+            raise AssertionError(f"not up at {height_m - 1.0} m by t={s.t_s:.0f} s")
+        s.wait_until(s.t_s + SETTLE_S)                # settle in hover
+        t_drop = s.loop.time_s
+        s.set_sim("SIM_DROP_FOR", gap_s)
+        s.wait_until(t_drop + gap_s + AFTER_S)
     truth = np.load(run_dir / "truth.npy")
     control = np.load(run_dir / "control.npy")
     return t_drop, truth, control, seen
-
-
-def mavutil_mode(hb) -> str:
-    from pymavlink import mavutil
-    return mavutil.mode_string_v10(hb)
 
 
 # The EKF case flies the same gap on the estimator (autopilot/estimator.py, "Sensor gaps"):
@@ -92,13 +90,13 @@ def mavutil_mode(hb) -> str:
 # re-initialise height, position and velocity, and the GPS tilt window the attitude (the
 # gap turned the vehicle 10-25°, which the estimate cannot follow without frames).
 CASES = [(0.2, 5.0, "truth", 25), (1.0, 10.0, "truth", 26), (3.0, 60.0, "truth", 27),
-         (1.0, 10.0, "ekf", 28)]
+         (1.0, 10.0, "ekf", 28)]                  # the last: the plant's sensor seed
 
 
-@pytest.mark.parametrize("gap_s,height_m,estimator,instance", CASES)
+@pytest.mark.parametrize("gap_s,height_m,estimator,seed", CASES)
 def test_sensor_gap_in_hover_is_caught_and_flown_safely(tmp_path, gap_s, height_m, estimator,
-                                                        instance):
-    t_drop, truth, control, seen = fly_gap(tmp_path, instance, gap_s, height_m, estimator)
+                                                        seed):
+    t_drop, truth, control, seen = fly_gap(tmp_path, seed, gap_s, height_m, estimator)
     t = truth["t_s"]
     # where the gap really was: the autopilot's control log has no frame inside it
     tc = control["t_s"]
