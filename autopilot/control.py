@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .attitude import heading_of_dcm
-from .linearize import C_OMEGA, C_P, C_V, S_P, S_V, controller_state_from_sim
+from .linearize import C_OMEGA, C_P, C_V, S_P, S_V, controller_state_list
 from .lqr import LAYOUTS, POSITION_INTEGRAL_MODES, layout
 from .schedule import ModeGains, Schedule
 
@@ -50,8 +50,8 @@ _H_INTEGRATORS = ("automatic",) + POSITION_INTEGRAL_MODES
 HOLD_INTEGRATION_BAND_M = 1.0
 # the track mode integrates only across the reference's motion above this speed
 TRACK_MOVING_M_S = 0.1
-# index arrays of each mode's plant states in the controller state
-_PLANT_INDEX = {mode: np.array(lay.plant_states) for mode, lay in LAYOUTS.items()}
+# each mode's plant states in the controller state
+_PLANT_STATES = {mode: lay.plant_states for mode, lay in LAYOUTS.items()}
 
 
 @dataclass
@@ -108,17 +108,23 @@ class LqrController:
     def feedback(self, sp: Setpoint, x_sim: np.ndarray, gains: ModeGains) -> np.ndarray:
         """The mode's feedback vector without integrators, references applied."""
         # the controller state of the error against the references: p and v enter as
-        # R_hi (p − p_ref) and R_hi (v − v_ref), components in h
-        x_err = np.array(x_sim, dtype=float)
-        x_err[S_P:S_P + 3] -= sp.p_ref_ned
-        x_err[S_V:S_V + 3] -= sp.v_ref_ned
-        xc = controller_state_from_sim(x_err, sp.R_ir, sp.w_ri_r)
-        p_err = xc[C_P:C_P + 3].copy()
-        v_err = xc[C_V:C_V + 3].copy()
+        # R_hi (p − p_ref) and R_hi (v − v_ref), components in h (in floats: every frame)
+        xs = np.asarray(x_sim, dtype=float).tolist()
+        pn, pe, pd = sp.p_ref_ned.tolist()
+        vn, ve, vd = sp.v_ref_ned.tolist()
+        xs[S_P] -= pn
+        xs[S_P + 1] -= pe
+        xs[S_P + 2] -= pd
+        xs[S_V] -= vn
+        xs[S_V + 1] -= ve
+        xs[S_V + 2] -= vd
+        xc = controller_state_list(xs, sp.R_ir, sp.w_ri_r)
+        p_err = np.array(xc[C_P:C_P + 3])
+        v_err = np.array(xc[C_V:C_V + 3])
         # x0 holds the trim velocity of the working point: feed v - v_ref + v_trim.
         xc[C_V] += gains.speed_m_s
         xc[C_V + 2] -= gains.climb_m_s
-        return xc[_PLANT_INDEX[sp.mode]], p_err, v_err
+        return np.array([xc[k] for k in _PLANT_STATES[sp.mode]]), p_err, v_err
 
     def command(self, sp: Setpoint, x_sim: np.ndarray, v_bus: float, dt: float) -> np.ndarray:
         """Motor voltages for this frame; integrates with step ``dt`` (s)."""
@@ -160,7 +166,7 @@ class LqrController:
             u0 = u0 + sp.thrust_ff_m_s2 * self._ff_u
         u_raw = u0 - gains.K @ (x - x0)
         u = np.minimum(np.maximum(u_raw, 0.0), v_bus)
-        self.saturated = not np.array_equal(u, u_raw)
+        self.saturated = bool((u != u_raw).any())     # (a NaN command counts as saturated)
         if self.saturated and sp.attitude_priority:
             u = desaturate(u_raw, v_bus)
         if ni and not sp.integrate:

@@ -119,7 +119,12 @@ def controller_state_from_sim(x: np.ndarray, R_ir: np.ndarray | None = None,
     R_br = R_ibᵀ R_ir, the angles are ``frames.e123_from_dcm_br``, and p, v are
     rotated by R_hi = R3(ψ_ri).
     """
-    xs = np.asarray(x, dtype=float).tolist()
+    return np.array(controller_state_list(np.asarray(x, dtype=float).tolist(), R_ir, w_ri_r))
+
+
+def controller_state_list(xs: list, R_ir=None, w_ri_r=None) -> list:
+    """:func:`controller_state_from_sim` of a simulator state given as a list of floats,
+    as a list (the LQR's feedback builds on it every frame without a numpy round trip)."""
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = dcm_from_quat(*xs[S_Q:S_Q + 4])
     if R_ir is None:
         b = ((a00, a10, a20), (a01, a11, a21), (a02, a12, a22))       # R_ibᵀ
@@ -144,9 +149,9 @@ def controller_state_from_sim(x: np.ndarray, R_ir: np.ndarray | None = None,
         wy -= b[1][0] * rx + b[1][1] * ry + b[1][2] * rz
         wz -= b[2][0] * rx + b[2][1] * ry + b[2][2] * rz
     px, py, pz, vx, vy, vz = xs[S_P:S_P + 3] + xs[S_V:S_V + 3]
-    return np.array((roll, pitch, yaw, wx, wy, wz, *xs[S_OMEGA:S_OMEGA + 4],
-                     c * px + s * py, -s * px + c * py, pz,
-                     c * vx + s * vy, -s * vx + c * vy, vz))
+    return [roll, pitch, yaw, wx, wy, wz, *xs[S_OMEGA:S_OMEGA + 4],
+            c * px + s * py, -s * px + c * py, pz,
+            c * vx + s * vy, -s * vx + c * vy, vz]
 
 
 def design_env(v_bus: float = 12.6) -> np.ndarray:
