@@ -3,8 +3,9 @@ frame, with a record of what the controller did at each frame.
 
 The loop is the one ``quadsitl scenario --in-process`` and the campaigns fly: the plant
 server and the autopilot (with its MAVLink face) in one process, every frame the same
-MAVLink bytes as over UDP (``--estimator truth``: the ESCs' whole rpm and ODOMETRY's
-float32 state, the commands as HIL_ACTUATOR_CONTROLS' float32).  A test's script acts
+MAVLink bytes as over UDP (by default ``--estimator truth``: the ESCs' whole rpm and
+ODOMETRY's float32 state; ``estimator="ekf"`` flies the EKF on the noisy HIL_SENSOR,
+HIL_GPS and RAW_RPM; the commands as HIL_ACTUATOR_CONTROLS' float32).  A test's script acts
 on the same objects a ground station reaches: the Commander (as the face calls it on a
 command) and the plant's SIM_* parameters (failure injection: ``sim.sim_param``).
 
@@ -52,15 +53,17 @@ class Record:
 
 
 class Sim:
-    """The in-process loop on the truth estimator; ``run(until_s, script, stop)``.
+    """The in-process loop, on the truth estimator by default; ``run(until_s, script, stop)``.
 
     ``initial`` starts the plant airborne there (and the autopilot holding it, as
-    ``quadsitl up --initial-state`` does); ``seed`` is the plant's sensor seed.
+    ``quadsitl up --initial-state`` does); ``seed`` is the plant's sensor seed;
+    ``estimator`` is the autopilot's ``--estimator``: "truth" (the plant's ODOMETRY) or
+    "ekf" (the EKF on the sensors; ``sim.ap.state`` is then its estimate, not the truth).
     """
 
     def __init__(self, initial: InitialState | None = None, seed: int = 0,
-                 hold_heading_deg: float | None = 0.0):
-        self.loop = InProcessLoop.build(seed=seed, estimator="truth", initial_state=initial,
+                 hold_heading_deg: float | None = 0.0, estimator: str = "truth"):
+        self.loop = InProcessLoop.build(seed=seed, estimator=estimator, initial_state=initial,
                                         hold_heading_deg=hold_heading_deg,
                                         schedule=schedule())
         self.plant = self.loop.plant

@@ -1,8 +1,10 @@
 """Touchdown detection from thrust, specific force and v_z: with and without GPS.
 
-One EKF flight in lockstep over real UDP: take off to 3 m, land with GPS, take
-off again, fail the GPS (MAV_CMD_INJECT_FAILURE to the plant), and the GPS
-failsafe lands blind.  Touchdown (truth) is the first frame whose true height
+One EKF flight in the in-process loop (:class:`flight_sim.Sim`: plant server and
+autopilot in this process, every frame the same MAVLink bytes as over UDP through
+memory, deterministic): take off to 3 m, land with GPS, take off again, fail the
+GPS (the plant's SIM_GPS_NOFIX, what MAV_CMD_INJECT_FAILURE GPS OFF does), and the
+GPS failsafe lands blind.  Touchdown (truth) is the first frame whose true height
 is within 5 mm of where the vehicle comes to rest (the contact's static
 penetration is below 1 mm, docs/model.md §4.5, so the gear is on the ground
 then); "Landed" must follow within 2 s both times (PX4's three-stage detector
@@ -14,11 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
-from pymavlink.dialects.v20 import all as mavlink
 
 from autopilot.land_detector import LandDetector, LandState
-from flight_procs import UdpFlight
+from flight_sim import Sim
+from sitl.model.dynamics import X_P
 
 
 def test_stages_take_the_trigger_time_and_reset_on_a_failed_condition():
@@ -54,24 +55,18 @@ def test_stages_take_the_trigger_time_and_reset_on_a_failed_condition():
     assert max(det.update(k * 0.004, **light) for k in range(1000)) == LandState.GROUND_CONTACT
 
 
-def _inject_gps(port: int, kind: int) -> None:
-    link = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255,
-                                      source_component=190)
-    link.mav.command_long_send(1, 25, mavlink.MAV_CMD_INJECT_FAILURE, 0,
-                               mavlink.FAILURE_UNIT_SENSOR_GPS, kind, 0, 0, 0, 0, 0)
-    link.close()
-
-
 @pytest.mark.slow
-def test_touchdown_detected_within_2s_with_and_without_gps(tmp_path):
-    f = UdpFlight(tmp_path, estimator="ekf")
+def test_touchdown_detected_within_2s_with_and_without_gps():
+    sim = Sim(estimator="ekf")
     st = {"phase": "wait", "events": []}
 
-    def script(ap):
-        c, t = ap.commander, ap.state.t_s
-        for _, text in list(c.announcements)[st.get("n", 0):]:
-            st["events"].append((t, text))
-        st["n"] = len(c.announcements)
+    def script(s):
+        ap, c, t = s.ap, s.cmd, s.t
+        # the STATUSTEXTs a ground station received from the frame just flown, at that
+        # frame's time (the face sends the Commander's announcements in the same turn)
+        texts = s.texts()
+        st["events"] += [(s.rec.t[-1], text) for text in texts[st.get("n", 0):]]
+        st["n"] = len(texts)
         ph = st["phase"]
         if ph == "wait" and ap.source.ready() and ap.home() is not None:
             assert c.arm().ok and c.takeoff().ok
@@ -85,19 +80,19 @@ def test_touchdown_detected_within_2s_with_and_without_gps(tmp_path):
             assert c.arm().ok and c.takeoff().ok
             st["phase"], st["t"] = "up2", t
         elif ph == "up2" and c.mode.value == "hold" and t > st["t"] + 6.0:
-            _inject_gps(f.plant.control_port, mavlink.FAILURE_TYPE_OFF)
+            s.sim_param("SIM_GPS_NOFIX", 1)
             st["phase"], st["land2"] = "down2", t
         elif ph == "down2" and not c.armed:
             st["phase"], st["rest2"] = "rest2", t
         elif ph == "rest2" and t > st["rest2"] + 3.0:
-            _inject_gps(f.plant.control_port, mavlink.FAILURE_TYPE_OK)
+            s.sim_param("SIM_GPS_NOFIX", 0)
             st["phase"], st["restored"] = "done", t
 
-    # wall time: about 50 s of simulated flight on the EKF; 600 s allows a busy machine
-    f.run(120.0, script, stop=lambda ap: st["phase"] == "done" and
-          ap.state.t_s > st["restored"] + 3.0, wall_timeout_s=600.0)
-    tr = f.plant.truth()
-    t, pd = tr["t_s"], tr["p_d_m"]
+    # about 50 s of simulated flight on the EKF
+    sim.run(120.0, script, stop=lambda s: st["phase"] == "done" and
+            s.t > st["restored"] + 3.0)
+    a = sim.arrays()
+    t, pd = a["t"], a["x"][:, X_P + 2]
     landed = [tt for tt, text in st["events"] if text == "Landed"]
     assert len(landed) == 2, st["events"]
     assert any("GPS lost" in text for _, text in st["events"])
@@ -111,7 +106,10 @@ def test_touchdown_detected_within_2s_with_and_without_gps(tmp_path):
         # without GPS the accelerometer's support shows the touchdown at once: the 1 s
         # trigger plus the stages' frames, within 2 s. With GPS the detector waits for the
         # EKF's v_z to fall from the 0.5 m/s final descent below 0.25 m/s (the support test
-        # alone fired in turbulence in the air): about 1.1 s more, so 2.5 s
+        # alone fired in turbulence in the air): about 1.1 s more, so 2.5 s. Without GPS
+        # the gear may hop off again after the first contact (the EKF still sees the
+        # final descent's 0.5 m/s, the thrust stays near hover): "Landed" then comes the
+        # trigger time after the last contact, later after the first
         assert 0.0 < delay <= (2.5 if k == 0 else 2.0)
     # the GPS stays failed on the ground; "regained" only once it really returns
     regained = [tt for tt, text in st["events"] if text == "GPS fix regained"]
