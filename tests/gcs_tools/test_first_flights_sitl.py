@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
+from autopilot.gcs.telemetry import DEFAULT_RATES_HZ
 from gcs_sitl import Up
 from gcs_tools.cli import main
 from gcs_tools.launcher import instance_ports
@@ -173,10 +174,17 @@ def test_mavsdk_is_armable_flips_when_arming_would_pass(vehicle):
         # window between a denied and the accepted attempt is the 0.1 s retry period.
         # 0.25 s covers both 20 ms periods and the scheduling delays of a loaded 2-CPU
         # machine (each client is a thread or process competing with plant and autopilot).
+        # Not before the last refusal: MAVSDK never says armable while arming is refused.
+        # At the latest, the next SYS_STATUS of its 1 Hz stream carries the bit: a clean
+        # CI run saw the flip 0.85 s after the accepted attempt (the at-once message not
+        # taken in time by MAVSDK's side; the cause is not established), so the late bound
+        # is that stream's period.
         tol = 0.25
+        sys_status_period_s = 1.0 / DEFAULT_RATES_HZ["api"]["SYS_STATUS"]
         t_flip = seen.get("is_armable")
         assert t_flip is not None
-        assert last_denied - tol <= t_flip <= accepted + tol, (last_denied, t_flip, accepted)
+        assert last_denied - tol <= t_flip <= accepted + sys_status_period_s + tol, (
+            last_denied, t_flip, accepted)
         for name in ("is_global_position_ok", "is_home_position_ok"):
             assert name in seen and seen[name] >= last_denied - tol, (name, seen, last_denied)
         print(f"\nup to armable: {accepted - vehicle.t0:.1f} s wall, vehicle time "
