@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .attitude import heading_of_dcm
-from .linearize import C_OMEGA, C_P, C_V, S_P, S_V, controller_state_list
+from .control_state import C_OMEGA, C_P, C_V, S_P, S_V, controller_state_list
 from .lqr import LAYOUTS, POSITION_INTEGRAL_MODES, layout
 from .schedule import ModeGains, Schedule
 

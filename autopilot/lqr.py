@@ -67,7 +67,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .linearize import C_ANG, C_OMEGA, C_P, C_V, C_W, N_CTRL, STATE_NAMES
+from .control_state import C_ANG, C_OMEGA, C_P, C_V, C_W, N_CTRL, STATE_NAMES
 
 MODES = ("hover", "operator", "automatic", "hold", "track")
 

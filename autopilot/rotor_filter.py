@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .linearize import C_OMEGA
+from .control_state import C_OMEGA
 
 
 class RotorSpeedFilter:

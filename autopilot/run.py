@@ -154,7 +154,7 @@ def run(args: argparse.Namespace,
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m autopilot``: the autopilot's command line on its own; the exit status."""
-    from sitl.model import ConfigError, TrimError      # a bad design vehicle file
+    from sitl.errors import ConfigError, TrimError     # a bad design vehicle file
     parser = argparse.ArgumentParser(prog="python -m autopilot", description=DESCRIPTION)
     add_arguments(parser)
     args = parser.parse_args(argv)

@@ -37,9 +37,9 @@ from pathlib import Path
 import numpy as np
 
 import sitl.model as sitl_model
-from sitl.model import VARIANTS, Model, Vehicle, load_vehicle
+from sitl.model import VARIANTS, Vehicle, load_vehicle
 
-from .linearize import N_CTRL, design_env, linearize
+from .control_state import N_CTRL
 from .lqr import MODES, DesignWeights, bryson, layout, lqr_gain, mode_state, mode_system, summarize
 
 log = logging.getLogger(__name__)
@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 SPEEDS_M_S = (0.0, 1.0, 2.0, 3.0)       # V along h
 CLIMBS_M_S = (-1.0, 0.0, 1.0)           # V_z, positive up; V_c/v_h ≥ −0.27, far from −2 (§3.4)
 CACHE_FORMAT = 1
-_DESIGN_SOURCES = ("linearize.py", "lqr.py", "schedule.py")
+_DESIGN_SOURCES = ("control_state.py", "linearize.py", "lqr.py", "schedule.py")
 
 
 @dataclass(frozen=True)
@@ -284,7 +284,11 @@ def cache_dir() -> Path:
 
 
 # --- design ----------------------------------------------------------------------------
-def _design(model: Model, weights: DesignWeights, speeds, climbs, v_bus: float) -> dict:
+def _design(model, weights: DesignWeights, speeds, climbs, v_bus: float) -> dict:
+    """Trim, linearize and design at every working point of ``model``
+    (a :class:`sitl.model.Model`)."""
+    # the model's kernels load only here: an autopilot whose design is cached runs without
+    from .linearize import design_env, linearize
     nv, nz = len(speeds), len(climbs)
     env = design_env(v_bus)
     out = {"roll": np.zeros((nv, nz)), "pitch": np.zeros((nv, nz)),
@@ -362,7 +366,7 @@ def design_schedule(vehicle: Vehicle | str | os.PathLike | None = None,
             log.info("loaded the gain schedule from %s in %.3f s", path, sched.load_time_s)
             return sched
     t0 = time.perf_counter()
-    model = Model(vehicle, variant=variant)
+    model = sitl_model.Model(vehicle, variant=variant)
     v_bus = vehicle.battery.cells * vehicle.battery.cell_ocv_V[-1]     # full pack, battery off
     parts = _design(model, weights, speeds, climbs, v_bus)
     elapsed = time.perf_counter() - t0

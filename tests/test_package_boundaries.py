@@ -11,7 +11,8 @@ at the top of a module:
   command line's mapping, the model's public API, and the in-process loop
   (``gcs_tools.inprocess``), which composes the plant's and the autopilot's objects;
 - so the packages' import graph has no loop, and ``python -m sitl`` / ``python -m
-  autopilot`` run without loading ``gcs_tools`` (checked on real processes).
+  autopilot`` run without loading ``gcs_tools`` (checked on real processes);
+- and the autopilot process, its design cached, runs without the model's numba kernels.
 """
 
 from __future__ import annotations
@@ -192,6 +193,27 @@ def test_a_process_runs_its_own_command_line_without_gcs_tools(package):
     out = _run_snippet(code)
     assert f"usage: python -m {package}" in out and "--instance" in out
     assert "STATUS 0" in out and "LOADED []" in out, out
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs Linux /proc")
+def test_the_autopilot_process_runs_without_the_model_kernels(tmp_path):
+    """With its design cached, the autopilot process loads no numba (0.25 s of CPU at every
+    start): it reads the vehicle file for the cache's key, and only a design loads the
+    kernels. The plant beside it does load them, which shows the check can see them."""
+    from autopilot.schedule import design_schedule
+    from gcs_tools.testing import SitlVehicle
+    design_schedule()                       # the cache the autopilot process reads
+    with SitlVehicle(tmp_path, estimator="truth") as v:
+        pid = v.proc.pid
+        kids = [int(k) for k in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+        maps = {}
+        for k in kids:
+            argv = Path(f"/proc/{k}/cmdline").read_bytes().split(b"\0")
+            role = "plant" if b"plant" in argv else "autopilot" if b"autopilot" in argv else None
+            maps[role] = Path(f"/proc/{k}/maps").read_text()
+    assert set(maps) == {"plant", "autopilot"}, sorted(maps)
+    assert "llvmlite" in maps["plant"]
+    assert "llvmlite" not in maps["autopilot"]
 
 
 def test_the_three_packages_map_geodetic_coordinates_on_one_sphere():
