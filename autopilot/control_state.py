@@ -9,8 +9,8 @@ Controller state (16, docs/model.md §8, the paper's Eq. 29)::
          v_x, v_y, v_z]               velocity in h (m/s)
     u = [u_1 .. u_4]                  commanded motor voltages (V)
 
-Plain Python and numpy: the autopilot imports this every frame's path, and its
-process does not load the model's numba kernels unless it designs
+Plain Python and numpy: it is on the autopilot's per-frame path, and the
+autopilot process does not load the model's numba kernels unless it designs
 (:mod:`autopilot.linearize`, which builds on this module, checks the simulator
 layout below against ``sitl.model.dynamics``).
 """
@@ -31,7 +31,6 @@ N_INPUT = 4
 STATE_NAMES = ("roll_r", "pitch_r", "yaw_r", "w_x", "w_y", "w_z",
                "Omega_1", "Omega_2", "Omega_3", "Omega_4",
                "p_x", "p_y", "p_z", "v_x", "v_y", "v_z")
-STATE_UNITS = ("rad",) * 3 + ("rad/s",) * 3 + ("rad/s",) * 4 + ("m",) * 3 + ("m/s",) * 3
 INPUT_NAMES = ("u_1", "u_2", "u_3", "u_4")
 
 # --- simulator state layout (18) ---------------------------------------------------------

@@ -30,9 +30,11 @@ from sitl.model import Model, default_env
 from sitl.model import dynamics as dyn
 from sitl.model.frames import dcm_br_from_e123, e123_rates, heading_of, quat_from_dcm, rot3
 
+# (INPUT_NAMES, STATE_NAMES and controller_state_from_sim are re-exported for the design
+# layer: autopilot.design, autopilot.verify)
 from .control_state import (C_ANG, C_OMEGA, C_P, C_V, C_W, INPUT_NAMES, N_CTRL,  # noqa: F401
                             N_INPUT, N_SIM, S_OMEGA, S_P, S_Q, S_SOC, S_V, S_W, STATE_NAMES,
-                            STATE_UNITS, controller_state_from_sim, controller_state_list)
+                            controller_state_from_sim)
 
 # --- the layouts (autopilot.control_state), checked against the model's --------------------
 if (S_P, S_V, S_Q, S_W, S_OMEGA, S_SOC, N_SIM) != (dyn.X_P, dyn.X_V, dyn.X_Q, dyn.X_W,

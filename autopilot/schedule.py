@@ -101,7 +101,6 @@ class Schedule:
         self.speeds = np.asarray(speeds, float)
         self.climbs = np.asarray(climbs, float)
         self._grid = (self.speeds.tolist(), self.climbs.tolist())   # for gains(), per frame
-        self._packed: dict[str, np.ndarray] = {}                     # mode -> see _pack
         self.roll = roll                  # (nV, nZ), rad
         self.pitch = pitch                # (nV, nZ), rad
         self.omega = omega                # (nV, nZ, 4), rad/s
@@ -114,6 +113,9 @@ class Schedule:
         self.K = gains                    # mode -> (nV, nZ, 4, n)
         self.poles = poles                # mode -> (nV, nZ, n) complex
         self.meta = meta                  # key, vehicle, variant, weights, v_bus, ...
+        # per mode, K (row by row), x0 and the trim voltages of each point side by side:
+        # gains() blends all three in one weighted sum
+        self._packed = {mode: self._pack(mode) for mode in gains}
         self.from_cache = False
         self.cache_path: Path | None = None
         self.design_time_s = float(meta.get("design_time_s", math.nan))
@@ -130,10 +132,7 @@ class Schedule:
         i0, i1, a, ca = _interp_weights(speeds, speed_m_s)
         j0, j1, b, cb = _interp_weights(climbs, climb_m_s)
         w00, w10, w01, w11 = (1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b
-        # K, x0 and u0 of the four corners side by side: one weighted sum for the three
-        packed = self._packed.get(mode)
-        if packed is None:
-            packed = self._packed[mode] = self._pack(mode)
+        packed = self._packed[mode]
         m = (w00 * packed[i0, j0] + w10 * packed[i1, j0] + w01 * packed[i0, j1]
              + w11 * packed[i1, j1])
         nk = 4 * lay.n

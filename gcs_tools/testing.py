@@ -74,6 +74,7 @@ INSTANCES = [i for i in range(1, 40) if i != 10]
 # user's own ``quadsitl up`` (0, --instances N from 0) and fixed-instance tests use, so
 # that a leased vehicle seldom makes one of those wait for its lock.
 LEASE_FIRST = [i for i in INSTANCES if i >= 30]
+_LEASE_REST = [i for i in INSTANCES if i not in LEASE_FIRST]
 PORT_BASES = {"plant HIL": 4560, "ground-station link": 18570, "API link": 14580,
               "API remote": 14540}
 
@@ -127,8 +128,7 @@ class InstanceLease:
         # start the scan at a place of this process's own, so that workers starting
         # together rarely contend for the same lock
         start = os.getpid() % len(LEASE_FIRST)
-        rest = [i for i in INSTANCES if i not in LEASE_FIRST]
-        for i in LEASE_FIRST[start:] + LEASE_FIRST[:start] + rest:
+        for i in LEASE_FIRST[start:] + LEASE_FIRST[:start] + _LEASE_REST:
             fd = os.open(lock_dir / f"instance{i}.lock", os.O_RDWR | os.O_CREAT, 0o666)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -182,8 +182,6 @@ class MavlinkFlight:
         self.vehicle = SitlVehicle(
             self.run_dir, estimator="truth", initial_state=initial_state, speed=speed,
             up_args=tuple(f"--autopilot-arg={a}" for a in autopilot_args))
-        self.plant = self.vehicle              # truth(): the plant's truth log
-        self.instance = None
         self.mavutil = mavutil
         self.connect = connect              # False: another client (MAVSDK) takes the port
         self.link = None
@@ -197,9 +195,16 @@ class MavlinkFlight:
         self.texts: list[str] = []
         self.reached: list[int] = []
 
+    @property
+    def instance(self) -> int:
+        return self.vehicle.instance
+
+    def truth(self) -> np.ndarray:
+        """The plant's truth log."""
+        return self.vehicle.truth()
+
     def __enter__(self):
         self.vehicle.start()
-        self.instance = self.vehicle.instance
         if self.connect:
             try:
                 self.link = self.mavutil.mavlink_connection(

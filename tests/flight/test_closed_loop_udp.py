@@ -115,7 +115,7 @@ def test_operator_mode_paper_4_2(tmp_path):
             m.wait_sim(t0 + 7.0, each=lambda: m.manual(143, 0, 500, 0))   # 143/1000·35° = 5°
             release = m.sim_s
             m.wait_sim(t0 + 14.0, each=lambda: m.manual(0, 0, 500, 0))
-        t, p, v = truth_arrays(m.plant.truth())
+        t, p, v = truth_arrays(m.truth())
         k = (t >= t0) & (t <= t0 + 14.0)
         check_operator_4_2(t[k] - t0, p[k], v[k], release_s=release - t0)
         return
@@ -162,7 +162,7 @@ def test_automatic_mode_paper_4_3(tmp_path):
             m.run_for(28.0)
             m.wait("MISSION_ITEM_REACHED", 10.0, lambda r: r.seq == 3)
         assert m.reached == [1, 3]
-        check_profile_4_3(*truth_arrays(m.plant.truth()))
+        check_profile_4_3(*truth_arrays(m.truth()))
         return
     f = UdpFlight(tmp_path, initial_state=AIRBORNE_10M, start_airborne=True)
     f.cmd.missions.replace(MissionType.MISSION, paper_4_3_items())
@@ -239,7 +239,7 @@ def test_four_waypoint_mission_return_lands_home_and_disarms(tmp_path):
             m.wait("HEARTBEAT", 200, lambda h: h.get_srcComponent() == 1 and
                    h.rx_sim_s > t_go + 10 and
                    not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        t, p, v = truth_arrays(m.plant.truth())
+        t, p, v = truth_arrays(m.truth())
         assert m.reached == [0, 1, 2, 3, 4, 5]
         armed = m.control()["armed"]
         assert armed.max() == 1.0 and armed[-1] == 0.0                # disarmed by itself
@@ -285,7 +285,7 @@ def test_loiter_turns_helix(tmp_path):
             m.run_for(0.5)
             assert m.set_mode("mission") == ACCEPTED
             m.run_for(43.5)
-        t, p, v = truth_arrays(m.plant.truth())
+        t, p, v = truth_arrays(m.truth())
         speed = np.linalg.norm(v, axis=1)
         # the turns: from the stop at the circle's entry point (5, 0) to the end
         t_entry = first_time(t, (np.hypot(p[:, 0] - 5.0, p[:, 1]) < 0.3) & (speed < 0.05))
@@ -322,7 +322,7 @@ def test_gps_failure_lands_in_place_and_disarms(tmp_path):
         ctl = m.control()
         t_land = first_time(ctl["t_s"], (ctl["t_s"] > t_inject) & (ctl["mode"] == LQR_OPERATOR))
         armed = ctl["armed"]
-        p_end = truth_arrays(m.plant.truth())[1][-1]
+        p_end = truth_arrays(m.truth())[1][-1]
         assert any("GPS lost" in s for s in m.texts)
     else:
         f = UdpFlight(tmp_path, initial_state=start, start_airborne=True)

@@ -75,6 +75,6 @@ def test_mavsdk_mission_return_and_offboard_velocity(tmp_path):
             assert not tel.in_air()
         finally:
             sdk.destroy()
-    log = m.plant.truth()
+    log = m.truth()
     assert math.hypot(log["p_n_m"][-1], log["p_e_m"][-1]) < 1.0
     assert np.min(log["p_d_m"]) < -3.5
