@@ -239,7 +239,7 @@ class Commander:
             reasons += ap.source.health_reasons() or ["estimator not converged"]
         if ap.v_bus < self.battery_min_v:
             reasons.append(f"battery {ap.v_bus:.2f} V below {self.battery_min_v:.2f} V")
-        frac = getattr(ap, "battery_fraction", None)
+        frac = ap.battery_fraction
         need = max(self.param("COM_ARM_BAT_MIN"), self.param("BAT_LOW_THR"))
         if frac is not None and frac < need:
             reasons.append(f"battery {frac:.0%} below {need:.0%}")
@@ -248,7 +248,7 @@ class Commander:
             reasons.append("vehicle is moving")
         if np.max(np.abs(ap.omega)) > 50.0:
             reasons.append("rotors are turning: not on the ground")
-        fix = getattr(ap, "gps_fix_type", None)
+        fix = ap.gps_fix_type
         if fix is not None and fix < 3:
             reasons.append(f"no 3D GPS fix (fix type {fix})")
         if st is not None and self.fence_enabled:
@@ -596,14 +596,15 @@ class Commander:
         why = self._fence_check(st.p_ned)
         if why is not None or not (self.armed and self.in_air):
             return why
-        v = np.asarray(st.v_ned, float)
-        speed = math.hypot(v[0], v[1])
+        if self._fence.empty and self.param("GF_MAX_HOR_DIST") <= 0.0:
+            return None          # the stop point differs only horizontally: nothing to cross
+        vn, ve = np.asarray(st.v_ned, float).tolist()[:2]
+        speed = math.hypot(vn, ve)
         if speed < 0.1:
             return None
         d = change_distance(speed, 0.0, self.flight.limits()) + speed * self.FENCE_REACTION_S
-        p = np.asarray(st.p_ned, float).copy()
-        p[:2] += v[:2] / speed * d
-        ahead = self._fence_check(p)
+        pn, pe, pd = np.asarray(st.p_ned, float).tolist()
+        ahead = self._fence_check((pn + vn / speed * d, pe + ve / speed * d, pd))
         return None if ahead is None else f"{ahead} within the stopping distance {d:.1f} m"
 
     def _apply_failsafe(self, fired) -> None:
@@ -739,11 +740,11 @@ class Commander:
             gcs_seen=self.datalink.seen, gcs_last_s=None, gcs_lost=self.datalink.lost,
             manual_last_s=None if sticks is None else sticks.t_s,
             offboard_last_s=None if of is None else of.t_s,
-            battery_fraction=getattr(ap, "battery_fraction", None),
+            battery_fraction=ap.battery_fraction,
             fence_breach=self.fence_breach,
-            gps_seen=getattr(ap, "gps_fix_type", None) is not None,
-            gps_ok=(getattr(ap, "gps_fix_type", None) or 0) >= 3,
-            gps_last_s=getattr(ap, "gps_t_s", None))
+            gps_seen=ap.gps_fix_type is not None,
+            gps_ok=(ap.gps_fix_type or 0) >= 3,
+            gps_last_s=ap.gps_t_s)
         for fired in self.failsafes.update(inputs):
             self._apply_failsafe(fired)
         for name in self.failsafes.cleared:

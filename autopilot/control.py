@@ -105,10 +105,12 @@ class LqrController:
             self._gains_key = key
         return self._gains
 
-    def feedback(self, sp: Setpoint, x_sim: np.ndarray, gains: ModeGains) -> np.ndarray:
-        """The mode's feedback vector without integrators, references applied."""
+    def feedback(self, sp: Setpoint, x_sim: np.ndarray, gains: ModeGains) -> tuple:
+        """The mode's feedback vector without integrators, references applied, and the
+        position and velocity errors in h: three lists of floats (every frame: no numpy
+        round trip for 3- to 16-vectors)."""
         # the controller state of the error against the references: p and v enter as
-        # R_hi (p − p_ref) and R_hi (v − v_ref), components in h (in floats: every frame)
+        # R_hi (p − p_ref) and R_hi (v − v_ref), components in h
         xs = np.asarray(x_sim, dtype=float).tolist()
         pn, pe, pd = sp.p_ref_ned.tolist()
         vn, ve, vd = sp.v_ref_ned.tolist()
@@ -119,12 +121,12 @@ class LqrController:
         xs[S_V + 1] -= ve
         xs[S_V + 2] -= vd
         xc = controller_state_list(xs, sp.R_ir, sp.w_ri_r)
-        p_err = np.array(xc[C_P:C_P + 3])
-        v_err = np.array(xc[C_V:C_V + 3])
+        p_err = xc[C_P:C_P + 3]
+        v_err = xc[C_V:C_V + 3]
         # x0 holds the trim velocity of the working point: feed v - v_ref + v_trim.
         xc[C_V] += gains.speed_m_s
         xc[C_V + 2] -= gains.climb_m_s
-        return np.array([xc[k] for k in _PLANT_STATES[sp.mode]]), p_err, v_err
+        return [xc[k] for k in _PLANT_STATES[sp.mode]], p_err, v_err
 
     def command(self, sp: Setpoint, x_sim: np.ndarray, v_bus: float, dt: float) -> np.ndarray:
         """Motor voltages for this frame; integrates with step ``dt`` (s)."""
@@ -150,7 +152,7 @@ class LqrController:
                 # the hover design has always had there.
                 self.integrators = np.zeros(ni)
             else:
-                self.integrators = self._bumpless(gains, xp, ni)
+                self.integrators = self._bumpless(gains, np.array(xp), ni)
             self.mode = sp.mode
         elif sp.mode in _H_INTEGRATORS and self._heading is not None and psi != self._heading:
             # the integrators are components in h: follow h as it turns
@@ -158,32 +160,35 @@ class LqrController:
             ix, iy = self.integrators[0], self.integrators[1]
             self.integrators[0], self.integrators[1] = c * ix + s * iy, -s * ix + c * iy
         self._heading = psi
-        x = np.concatenate([xp, self.integrators]) if ni else xp
         x0, u0 = gains.x0, gains.u0
         if sp.thrust_ff_m_s2 and self._ff_omega is not None:
             x0 = x0.copy()
             x0[C_OMEGA:C_OMEGA + 4] += sp.thrust_ff_m_s2 * self._ff_omega
             u0 = u0 + sp.thrust_ff_m_s2 * self._ff_u
-        u_raw = u0 - gains.K @ (x - x0)
-        u = np.minimum(np.maximum(u_raw, 0.0), v_bus)
-        self.saturated = bool((u != u_raw).any())     # (a NaN command counts as saturated)
+        x = np.array(xp + self.integrators.tolist()) if ni else np.array(xp)
+        u_raw = (u0 - gains.K @ (x - x0)).tolist()
+        # each motor within [0, V_bus] (a NaN stays NaN, and counts as saturated)
+        u_list = [min(max(a, 0.0), v_bus) for a in u_raw]
+        self.saturated = any(a != b for a, b in zip(u_list, u_raw))    # NaN != NaN
         if self.saturated and sp.attitude_priority:
-            u = desaturate(u_raw, v_bus)
+            u = desaturate(np.array(u_raw), v_bus)
+        else:
+            u = np.array(u_list)
         if ni and not sp.integrate:
             self.integrators = np.zeros(ni)
         elif ni and not self.saturated:
-            errs = np.array([p_err[k - C_P] if k < C_V else v_err[k - C_V]
-                             for k in lay.integrated])
+            errs = [p_err[k - C_P] if k < C_V else v_err[k - C_V] for k in lay.integrated]
             if sp.mode in POSITION_INTEGRAL_MODES:
                 # ∫p learns a steady disturbance (wind), not a transient: an axis whose
                 # error is beyond twice the design's acceptable position excursion (a fall
                 # after a sensor gap, a step of the point) does not integrate, or the
                 # integral winds up over the climb back and overshoots
-                errs[np.abs(errs) > HOLD_INTEGRATION_BAND_M] = 0.0
+                errs = [0.0 if abs(e) > HOLD_INTEGRATION_BAND_M else e for e in errs]
                 if sp.mode == "track":
                     errs = _across(errs, sp.v_ref_ned, psi)
             lim = self.integrator_limit
-            self.integrators = np.minimum(np.maximum(self.integrators + dt * errs, -lim), lim)
+            self.integrators = np.array([min(max(i + dt * e, -lim), lim) for i, e in
+                                         zip(self.integrators.tolist(), errs)])
         self.u_last = u
         self._gains_last = gains
         return u
@@ -242,20 +247,21 @@ def desaturate(u_raw: np.ndarray, v_bus: float) -> np.ndarray:
     return np.minimum(np.maximum(collective + d, 0.0), v_bus)
 
 
-def _across(errs: np.ndarray, v_ref_ned: np.ndarray, psi: float) -> np.ndarray:
+def _across(errs: list, v_ref_ned: np.ndarray, psi: float) -> list:
     """``errs`` (components in h) less their part along the reference's motion: on a leg the
     track mode integrates the error across the path only.  Along it, the lag of the
     vehicle behind an accelerating reference would wind ∫p up over every speed change
     and unwind it slowly after (its pole is 0.26 rad/s); a steady wind along the path
     leaves a lag there, which the hold at the leg's end removes.  At rest (a corner's
     turn, the end) every axis integrates."""
-    vn, ve, vd = float(v_ref_ned[0]), float(v_ref_ned[1]), float(v_ref_ned[2])
+    vn, ve, vd = v_ref_ned.tolist()
     speed = math.sqrt(vn * vn + ve * ve + vd * vd)
     if speed < TRACK_MOVING_M_S:
         return errs
     c, s = math.cos(psi), math.sin(psi)
-    u = np.array([c * vn + s * ve, -s * vn + c * ve, vd]) / speed
-    return errs - u * float(errs @ u)
+    u = [(c * vn + s * ve) / speed, (-s * vn + c * ve) / speed, vd / speed]
+    along = errs[0] * u[0] + errs[1] * u[1] + errs[2] * u[2]
+    return [e - uk * along for e, uk in zip(errs, u)]
 
 
 def _thrust_ff_gains(schedule):

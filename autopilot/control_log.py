@@ -9,12 +9,11 @@ commanded voltages u1..u4, bus voltage, saturation flag, mode code.
 
 from __future__ import annotations
 
+import math
 import struct
 from pathlib import Path
 
 import numpy as np
-
-from .attitude import heading_of_dcm
 
 MODE_CODES = {"hover": 0, "operator": 1, "automatic": 2, "hold": 3, "track": 4}
 COLUMNS = (["t_s"] + [f"p_{a}_m" for a in "ned"] + [f"v_{a}_m_s" for a in "ned"]
@@ -51,24 +50,29 @@ class ControlLog:
         self.file.seek(0, 2)
 
     def append(self, t_s, state, setpoint, u, v_bus, saturated, armed) -> None:
-        # one row as a list, stored with one assignment: a slice assignment per group costs
-        # about 1 µs each, and this runs every frame
+        # one row as a list of floats, stored with one assignment: a slice assignment per
+        # group, or numpy's scalar functions, cost about 1 µs each, and this runs every frame
         row = [t_s]
         if state is not None:
-            row += [*state.p_ned, *state.v_ned, *state.q_ned_b, *state.w_b, *state.omega_rad_s]
+            row += [*np.asarray(state.p_ned, float).tolist(),
+                    *np.asarray(state.v_ned, float).tolist(),
+                    *np.asarray(state.q_ned_b, float).tolist(),
+                    *np.asarray(state.w_b, float).tolist(),
+                    *np.asarray(state.omega_rad_s, float).tolist()]
         else:
             row += _NAN17
         if setpoint is not None:
-            R = setpoint.R_ir
-            row += [*setpoint.p_ref_ned, *setpoint.v_ref_ned, heading_of_dcm(R),
-                    np.arctan2(R[2, 1], R[2, 2]),           # r's tilt, 3-2-1 roll of r
-                    -np.arcsin(np.clip(R[2, 0], -1, 1)), setpoint.speed_m_s,
+            (r00, _, _), (r10, _, _), (r20, r21, r22) = setpoint.R_ir.tolist()
+            row += [*setpoint.p_ref_ned.tolist(), *setpoint.v_ref_ned.tolist(),
+                    math.atan2(r10, r00),                    # heading_of_dcm
+                    math.atan2(r21, r22),                    # r's tilt, 3-2-1 roll of r
+                    -math.asin(min(max(r20, -1.0), 1.0)), setpoint.speed_m_s,
                     setpoint.climb_m_s]
             mode = MODE_CODES.get(setpoint.mode, -1)
         else:
             row += _NAN11
-            mode = np.nan
-        row += [*u, v_bus, float(saturated), mode, float(armed)]
+            mode = math.nan
+        row += [*np.asarray(u, float).tolist(), v_bus, float(saturated), mode, float(armed)]
         self.buf[self.fill] = row
         self.fill += 1
         if self.fill == _BLOCK:
