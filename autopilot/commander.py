@@ -97,15 +97,14 @@ class Commander:
     def use_parameters(self, registry) -> None:
         """Read the user parameters from ``registry`` (the MAVLink face's, which it builds
         after the vehicle), for the Commander and the flight logic alike."""
-        self._params.registry = registry
+        self._params.use_registry(registry)
 
     def param(self, name: str) -> float:
         return self._params.get(name)
 
     def set_param_override(self, name: str, value: float) -> None:
         """Tests and scenarios: a value that wins over the registry."""
-        self.param(name)                           # KeyError for an unknown name
-        self._params.overrides[name] = float(value)
+        self._params.override(name, value)        # KeyError for an unknown name
 
     # --- announcements -------------------------------------------------------------------
     def announce(self, severity: int, text: str) -> None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable, Protocol
 
 
 @dataclass(frozen=True)
@@ -127,23 +128,60 @@ BY_NAME = {p.name: p for p in FLIGHT_PARAMS}
 DEFAULTS = {p.name: p.default for p in FLIGHT_PARAMS}
 
 
+class ParamSource(Protocol):
+    """What :class:`ParamView` reads the user's values from (the MAVLink face's
+    :class:`autopilot.gcs.params.ParamRegistry`): ``get(name)`` (KeyError, or None, for a
+    name it does not hold) and ``on_change(callback)``, called as ``callback(name,
+    value)`` after every change of a value it holds."""
+
+    def get(self, name: str): ...
+
+    def on_change(self, callback: Callable[[str, float], None]) -> None: ...
+
+
 class ParamView:
     """Reads the user parameters from the MAVLink face's registry, or the defaults.
 
-    ``registry`` is any object with ``get(name)`` (the parameter service);
-    a registry that does not know a name (KeyError, or None returned), or a
-    value that is not finite, falls back to the default; a value outside the
-    record's range is clamped to it (the parameter service should have
-    refused it).  ``overrides`` (tests, scenarios) win over both.
+    ``registry`` is a :class:`ParamSource`; a registry that does not know a name
+    (KeyError, or None returned), or a value that is not finite, falls back to the
+    default; a value outside the record's range is clamped to it (the parameter service
+    should have refused it).  Overrides (tests, scenarios: :meth:`override`) win over
+    both.  The flight logic reads about ten values a frame, so each resolved value is
+    kept until the registry says a value changed, an override is set or the registry is
+    replaced.
     """
 
-    def __init__(self, registry=None, overrides: dict | None = None):
+    def __init__(self, registry: ParamSource | None = None, overrides: dict | None = None):
+        self._overrides = dict(overrides or {})
+        self._resolved: dict[str, float] = {}
+        self.registry: ParamSource | None = None
+        if registry is not None:
+            self.use_registry(registry)
+
+    def use_registry(self, registry: ParamSource) -> None:
+        """Read the user's values from ``registry`` from now on."""
         self.registry = registry
-        self.overrides = dict(overrides or {})
+        self._resolved.clear()
+        registry.on_change(self._changed)
+
+    def override(self, name: str, value: float) -> None:
+        """A value that wins over the registry's (KeyError for an unknown name)."""
+        BY_NAME[name]
+        self._overrides[name] = float(value)
+        self._resolved.clear()
+
+    def _changed(self, name: str, value) -> None:
+        self._resolved.pop(name, None)
 
     def get(self, name: str) -> float:
+        value = self._resolved.get(name)
+        if value is None:
+            value = self._resolved[name] = self._resolve(name)
+        return value
+
+    def _resolve(self, name: str) -> float:
         rec = BY_NAME[name]                        # KeyError: not a flight parameter
-        value = self.overrides.get(name)
+        value = self._overrides.get(name)
         if value is None and self.registry is not None:
             try:
                 value = self.registry.get(name)

@@ -260,8 +260,14 @@ class ParamRegistry:
             log.warning("cannot save parameters to %s: %s", self.path, exc)
 
     def load(self) -> None:
-        """Re-read the persisted values (MAV_CMD_PREFLIGHT_STORAGE read)."""
+        """Re-read the persisted values (MAV_CMD_PREFLIGHT_STORAGE read); listeners see
+        each value that changed."""
+        before = dict(self._values)
         self._load()
+        for name, value in self._values.items():
+            if value != before.get(name):
+                for cb in list(self._listeners):
+                    cb(name, value)
 
     def _tmp_path(self) -> Path:
         return self.path.with_name(self.path.name + ".tmp")

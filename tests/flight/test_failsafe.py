@@ -135,9 +135,23 @@ def test_flight_params_table_and_view():
         def get(self, name):
             return self[name]
 
+        def on_change(self, callback):
+            self.listeners.append(callback)
+
     reg = Registry(MPC_XY_CRUISE=1.2, MPC_Z_VEL_MAX_DN=5.0, NAV_ACC_RAD=float("nan"))
+    reg.listeners = []
     view = ParamView(reg)
     assert view("MPC_XY_CRUISE") == 1.2
     assert view("MPC_Z_VEL_MAX_DN") == 1.0          # clamped: far from the vortex ring state
     assert view("NAV_ACC_RAD") == DEFAULTS["NAV_ACC_RAD"]
     assert view("RTL_RETURN_ALT") == DEFAULTS["RTL_RETURN_ALT"]     # unknown to the registry
+    # values are kept between frames, and a change the registry announces is read at once
+    reg["MPC_XY_CRUISE"] = 2.5
+    assert view("MPC_XY_CRUISE") == 1.2
+    for callback in reg.listeners:
+        callback("MPC_XY_CRUISE", 2.5)
+    assert view("MPC_XY_CRUISE") == 2.5
+    view.override("MPC_XY_CRUISE", 0.7)                              # an override wins at once
+    assert view("MPC_XY_CRUISE") == 0.7
+    with pytest.raises(KeyError):
+        view.override("MPC_XY_CRUSE", 1.0)

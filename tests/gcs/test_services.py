@@ -240,6 +240,18 @@ class TestParams:
         self.reg.set("NAV_DLL_ACT", 3)
         assert seen == [("NAV_DLL_ACT", 3)]
 
+    def test_a_storage_read_tells_the_listeners_what_it_changed(self, tmp_path):
+        # the flight logic keeps the values it read until a listener call says otherwise
+        path = tmp_path / "params.json"
+        reg = ParamRegistry(SPECS, path)
+        seen = []
+        reg.on_change(lambda n, v: seen.append((n, v)))
+        path.write_text(json.dumps({"MIS_TAKEOFF_ALT": 7.5}))
+        reg.load()
+        assert reg.get("MIS_TAKEOFF_ALT") == 7.5 and seen == [("MIS_TAKEOFF_ALT", 7.5)]
+        reg.load()                                         # nothing changed: nothing said
+        assert seen == [("MIS_TAKEOFF_ALT", 7.5)]
+
     def test_the_vehicle_registry_has_the_px4_names_tools_read(self):
         reg = ParamRegistry()
         for name in ("MIS_TAKEOFF_ALT", "RTL_RETURN_ALT", "MPC_XY_CRUISE", "NAV_ACC_RAD",
