@@ -4,7 +4,8 @@
 instance whose ports are free, and talks to it the way any ground tool does:
 MAVLink 2 over UDP through pymavlink. It is what the pytest plugin
 (:mod:`gcs_tools.pytest_plugin`) hands to a test, and it works without pytest
-too::
+too (:class:`SitlPlant` is the plant alone, for a test that brings its own
+autopilot)::
 
     with SitlVehicle(run_dir="runs/t1", seed=3) as v:
         v.arm()
@@ -24,7 +25,7 @@ Ports and links
 
 Instances
     A free instance is taken under an exclusive lock file per instance in the
-    temporary directory, and only if its four ports bind. Concurrent test
+    temporary directory, and only if its ports bind. Concurrent test
     processes (pytest-xdist workers, two CI jobs) therefore never pick the same
     instance, and a ``quadsitl up`` or PX4 SITL already running is stepped
     around.
@@ -75,8 +76,13 @@ INSTANCES = [i for i in range(1, 40) if i != 10]
 # that a leased vehicle seldom makes one of those wait for its lock.
 LEASE_FIRST = [i for i in INSTANCES if i >= 30]
 _LEASE_REST = [i for i in INSTANCES if i not in LEASE_FIRST]
+# An instance's ports, each base + instance; a lease takes an instance only if all of them
+# bind. The first four are PX4 SITL's layout. "plant control" is the SIM_* port that only a
+# SitlPlant opens (quadsitl up leaves it closed): 4600+i follows the 40 HIL ports 4560..4599,
+# is no port of PX4's, and is below Linux's default ephemeral range (32768-60999), so no
+# socket bound to port 0 ever takes it.
 PORT_BASES = {"plant HIL": 4560, "ground-station link": 18570, "API link": 14580,
-              "API remote": 14540}
+              "API remote": 14540, "plant control": 4600}
 
 
 class SitlError(RuntimeError):
@@ -106,6 +112,20 @@ def port_free(port: int) -> bool:
 
 def instance_ports(instance: int) -> dict[str, int]:
     return {name: base + instance for name, base in PORT_BASES.items()}
+
+
+def _udp_bound(ports) -> bool:
+    """True if every UDP port of ``ports`` has a socket bound to it (Linux's /proc/net/udp),
+    or if that cannot be read here."""
+    found, readable = set(), False
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            rows = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        readable = True
+        found.update(int(row.split()[1].rsplit(":", 1)[1], 16) for row in rows)
+    return not readable or set(ports) <= found
 
 
 class InstanceLease:
@@ -196,6 +216,43 @@ def write_starting_params(state_dir: str | Path, instance: int, params: dict) ->
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(params, indent=1, sort_keys=True) + "\n")
     return path
+
+
+def _log_tail(run_dir: Path, names, lines: int) -> str:
+    """The last ``lines`` lines of each log ``names`` in ``run_dir`` that exists, each
+    under a header with its path."""
+    out = []
+    for name in names:
+        path = run_dir / name
+        try:
+            text = path.read_text(errors="replace").splitlines()[-lines:]
+        except OSError:
+            continue
+        out.append(f"--- {path} (last {len(text)} lines)")
+        out.extend(text)
+    return "\n".join(out)
+
+
+def _stop(proc: subprocess.Popen | None) -> None:
+    """SIGTERM to the process group of ``proc`` (started with :func:`_die_with_parent`),
+    SIGKILL if it has not ended within :data:`STOP_TIMEOUT_S`, then to anything of the
+    group still alive."""
+    if proc is None:
+        return
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
 
 
 def _die_with_parent() -> None:
@@ -432,6 +489,8 @@ class SitlVehicle:
 
     @property
     def ports(self) -> dict[str, int]:
+        """The instance's ports by name (:data:`PORT_BASES`), all held for this vehicle;
+        ``quadsitl up`` leaves "plant control" closed."""
         return instance_ports(self.instance)
 
     # --- lifetime -------------------------------------------------------------------------------
@@ -536,21 +595,7 @@ class SitlVehicle:
     def close(self) -> None:
         """Stop the simulator (SIGTERM, then SIGKILL) and free its ports and instance."""
         _LIVE.discard(self)
-        if self.proc is not None and self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                self.proc.wait(STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait()
-        if self.proc is not None:
-            try:                                   # anything of its group still alive
-                os.killpg(self.proc.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
+        _stop(self.proc)
         if self.link is not None:
             self.link.close()
             self.link = None
@@ -569,16 +614,7 @@ class SitlVehicle:
     # --- logs -------------------------------------------------------------------------------------
     def log_tail(self, lines: int = 15) -> str:
         """The last lines of each process log of this run."""
-        out = []
-        for name in ("up.log", "plant.log", "autopilot.log"):
-            path = self.run_dir / name
-            try:
-                text = path.read_text(errors="replace").splitlines()[-lines:]
-            except OSError:
-                continue
-            out.append(f"--- {path} (last {len(text)} lines)")
-            out.extend(text)
-        return "\n".join(out)
+        return _log_tail(self.run_dir, ("up.log", "plant.log", "autopilot.log"), lines)
 
     def stop(self) -> None:
         """Stop the simulator and keep its run directory, so its logs are complete."""
@@ -777,6 +813,169 @@ class SitlVehicle:
         p, h = self.state.position_ned_m, self.state.home_ned_m
         d = [p[k] - h[k] for k in range(3 if vertical else 2)]
         return math.sqrt(sum(x * x for x in d))
+
+
+# --- the plant alone --------------------------------------------------------------------------
+# python -m sitl options SitlPlant sets from its own arguments
+_PLANT_OWN_OPTIONS = ("--instance", "--port", "--control-port", "--run-dir", "--seed",
+                      "--lockstep", "--speed", "--vehicle", "--initial-state")
+
+
+class SitlPlant:
+    """The plant process alone (``python -m sitl``), for an autopilot developer who brings
+    their own autopilot, or a test that plays it.
+
+    The plant of instance N is system 1+N, PX4's layout. On :attr:`port` (HIL, 4560+N) it
+    sends its frames (HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION, ...) to the first address
+    whose HEARTBEAT or HIL_ACTUATOR_CONTROLS comes from system 1+N, component 1, and in
+    lockstep waits for each frame's answer. On :attr:`control_port` (4600+N) it serves its
+    SIM_* parameters and commands to any tool. The instance is leased when the object is
+    made, so the ports are known before the plant starts (to configure the autopilot with);
+    :meth:`close` stops the plant and releases the instance, started or not::
+
+        with SitlPlant("runs/p1", seed=3, plant_args=("--duration", 2.0)) as plant:
+            run_my_autopilot(system_id=plant.system_id, plant_port=plant.port)
+            assert plant.wait(60) == 0
+        log = plant.truth()
+
+    Parameters
+    ----------
+    run_dir
+        Where the plant writes its truth log (``truth.npy``, ``truth.json``) and this
+        object the plant's output (``plant.log``).
+    seed, vehicle, initial_state, speed, lockstep, instance, lock_dir
+        As for :class:`SitlVehicle` (``lockstep=False``: real time, or ``speed`` times it).
+    plant_args
+        Further ``python -m sitl`` arguments, e.g. ``("--duration", 1.5)`` (the plant
+        exits after that much simulated time) or ``("--actuator-timeout", 0.25)``.
+    """
+
+    def __init__(self, run_dir: str | Path, *, seed: int = 0, vehicle: str | Path | None = None,
+                 initial_state=None, speed: float | None = None, lockstep: bool = True,
+                 plant_args: tuple = (), instance: int | None = None, lock_dir=None):
+        self.plant_args = tuple(str(a) for a in plant_args)
+        for arg in self.plant_args:
+            if arg.split("=", 1)[0] in _PLANT_OWN_OPTIONS:
+                raise ValueError(f"plant_args: {arg} is set by SitlPlant's own arguments")
+        self.run_dir = Path(run_dir)
+        self.seed, self.lockstep, self.speed = seed, lockstep, speed
+        self._vehicle, self._initial_state = vehicle, initial_state
+        self.proc: subprocess.Popen | None = None
+        self._log = None
+        self.lease = InstanceLease(lock_dir, instance=instance)
+
+    # --- where to connect ---------------------------------------------------------------------
+    @property
+    def instance(self) -> int:
+        return self.lease.instance
+
+    @property
+    def system_id(self) -> int:
+        """The plant's system id, 1+instance: its autopilot must speak as this system,
+        component 1 (MAV_COMP_ID_AUTOPILOT1)."""
+        return 1 + self.instance
+
+    @property
+    def port(self) -> int:
+        """The HIL port, where the autopilot sends to."""
+        return PORT_BASES["plant HIL"] + self.instance
+
+    @property
+    def control_port(self) -> int:
+        """The port serving the SIM_* parameters and commands (component 25) to any tool."""
+        return PORT_BASES["plant control"] + self.instance
+
+    # --- lifetime -------------------------------------------------------------------------------
+    def _argv(self) -> list[str]:
+        argv = [sys.executable, "-m", "sitl", "--instance", str(self.instance),
+                "--port", str(PORT_BASES["plant HIL"]), "--control-port", str(self.control_port),
+                "--seed", str(self.seed), "--run-dir", str(self.run_dir)]
+        if self.lockstep:
+            argv.append("--lockstep")
+        if self.speed:
+            argv += ["--speed", str(self.speed)]
+        if self._vehicle:
+            argv += ["--vehicle", str(self._vehicle)]
+        init = self._initial_state
+        if init is not None:
+            if not isinstance(init, (str, Path)):
+                path = self.run_dir / "initial_state.yaml"
+                path.write_text(yaml.safe_dump(dict(init)))
+                init = path
+            argv += ["--initial-state", str(init)]
+        return argv + list(self.plant_args)
+
+    def start(self) -> "SitlPlant":
+        """Start the plant; returns once it listens on both ports (the first start after
+        an install compiles the model's kernels first), or raises :class:`SitlError` with
+        its log's last lines if it exits before."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self.argv = self._argv()
+            self._log = open(self.run_dir / "plant.log", "w")
+            self.proc = subprocess.Popen(self.argv, stdout=self._log, stderr=subprocess.STDOUT,
+                                         stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+            _LIVE.add(self)
+            deadline = time.monotonic() + READY_TIMEOUT_S
+            while not _udp_bound((self.port, self.control_port)):
+                if self.proc.poll() is not None:
+                    raise SitlError(f"python -m sitl exited with status {self.proc.returncode}:"
+                                    "\n" + self.log_tail())
+                if time.monotonic() > deadline:
+                    raise SitlError(f"the plant did not listen on UDP {self.port} within "
+                                    f"{READY_TIMEOUT_S:.0f} s (log in {self.run_dir})")
+                time.sleep(0.01)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def wait(self, timeout: float = 60.0) -> int:
+        """The exit status, once the plant has exited (e.g. its ``--duration`` passed);
+        ``subprocess.TimeoutExpired`` after ``timeout`` wall seconds."""
+        return self.proc.wait(timeout)
+
+    def close(self) -> None:
+        """Stop the plant (SIGTERM, then SIGKILL), free its ports and release its instance."""
+        _LIVE.discard(self)
+        _stop(self.proc)
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        self.lease.release()
+
+    def __enter__(self) -> "SitlPlant":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- logs -------------------------------------------------------------------------------------
+    def output(self) -> str:
+        """The plant's output (``plant.log``) so far."""
+        return (self.run_dir / "plant.log").read_text(errors="replace")
+
+    def log_tail(self, lines: int = 15) -> str:
+        """The last lines of the plant's output."""
+        return _log_tail(self.run_dir, ("plant.log",), lines)
+
+    @property
+    def truth_path(self) -> Path:
+        return self.run_dir / "truth.npy"
+
+    def truth(self):
+        """The truth log (a NumPy structured array; see ``truth.json``), complete once the
+        plant has exited or been closed."""
+        import numpy as np
+        return np.load(self.truth_path)
+
+    def truth_bytes(self) -> bytes:
+        """The truth log file's bytes: lockstep runs of one seed and one exchange give the
+        same bytes."""
+        return self.truth_path.read_bytes()
 
 
 _LIVE: set = set()

@@ -2,10 +2,10 @@
 
 Two ways to fly it:
 
-- :class:`UdpFlight`: the plant as a process (``python -m sitl --lockstep``) and the
-  autopilot object in the test process on its real HIL socket; the test scripts the
-  Commander per frame (frame hook) exactly as the MAVLink face would call it, for the
-  scripted timing of the paper's tests.
+- :class:`UdpFlight`: the plant as a process (:class:`gcs_tools.testing.SitlPlant`,
+  ``python -m sitl --lockstep`` on a leased instance) and the autopilot object in the test
+  process on its real HIL socket; the test scripts the Commander per frame (frame hook)
+  exactly as the MAVLink face would call it, for the scripted timing of the paper's tests.
 - :class:`MavlinkFlight`: the vehicle as users start it, through the pytest plugin's
   :class:`gcs_tools.testing.SitlVehicle` (``quadsitl up --lockstep``), driven only
   through MAVLink on its API port 14540+i (pymavlink), truth read from the plant's log.
@@ -14,72 +14,13 @@ Two ways to fly it:
 from __future__ import annotations
 
 import math
-import os
-import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 from pymavlink.dialects.v20 import all as mavlink
 
-from gcs_tools.testing import SitlVehicle
-
-REPO = Path(__file__).resolve().parents[2]
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-def _env() -> dict:
-    return dict(os.environ, PYTHONPATH=str(REPO), OPENBLAS_NUM_THREADS="1")
-
-
-class PlantProc:
-    """``python -m sitl --lockstep`` on its own port, stopped with SIGTERM on exit."""
-
-    def __init__(self, run_dir: Path, *args: str, initial_state: dict | None = None,
-                 port: int | None = None, instance: int = 0):
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.port = port or free_udp_port()
-        # SIM_* parameters and failure injection from the test itself (not through the
-        # autopilot) go to this port: the plant obeys only its autopilot on the HIL port
-        self.control_port = free_udp_port()
-        self.args = [sys.executable, "-m", "sitl", "--lockstep", "--port", str(self.port),
-                     "--control-port", str(self.control_port),
-                     "--instance", str(instance), "--run-dir", str(self.run_dir), *args]
-        if initial_state is not None:
-            path = self.run_dir / "initial_state.yaml"
-            path.write_text(yaml.safe_dump(initial_state))
-            self.args += ["--initial-state", str(path)]
-        self.proc = None
-
-    def __enter__(self):
-        self.log = open(self.run_dir / "plant.log", "w")
-        self.proc = subprocess.Popen(self.args, stdout=self.log, stderr=subprocess.STDOUT,
-                                     env=_env(), cwd=REPO)
-        return self
-
-    def __exit__(self, *exc):
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.log.close()
-
-    def truth(self) -> np.ndarray:
-        return np.load(self.run_dir / "truth.npy")
+from gcs_tools.testing import SitlPlant, SitlVehicle
 
 
 class UdpFlight:
@@ -95,8 +36,10 @@ class UdpFlight:
                  plant_args: tuple = (), estimator: str = "truth"):
         from autopilot.app import Autopilot, AutopilotConfig
         from autopilot.schedule import design_schedule
-        self.plant = PlantProc(run_dir, *plant_args, initial_state=initial_state)
-        cfg = AutopilotConfig(plant_port=self.plant.port, estimator=estimator,
+        # the plant's instance is leased now: the autopilot is instance N (system 1+N),
+        # sending to the plant's HIL port 4560+N
+        self.plant = SitlPlant(run_dir, initial_state=initial_state, plant_args=plant_args)
+        cfg = AutopilotConfig(instance=self.plant.instance, estimator=estimator,
                               start_airborne=start_airborne, hold_heading_deg=hold_heading_deg)
         self.ap = Autopilot(cfg, design_schedule())
         self.cmd = self.ap.commander

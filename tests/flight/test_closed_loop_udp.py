@@ -1,22 +1,20 @@
-"""Closed-loop flights over real UDP in lockstep: the plant as a process, the paper's tests.
+"""Closed-loop flights over real UDP in lockstep: the paper's tests and the failsafes.
 
-Each scenario runs one of two ways (flight_procs.py):
+Each scenario flies the vehicle as users start it (flight_procs.py ``MavlinkFlight``, on
+``gcs_tools.testing.SitlVehicle``): plant *and* autopilot as processes (``quadsitl up
+--lockstep --estimator truth``), the test a ground station on the API port 14540+i,
+driving only through MAVLink (MISSION_*, COMMAND_LONG, MANUAL_CONTROL, PARAM_SET,
+HEARTBEAT); figures from the plant's truth log and the autopilot's control log.  Conditions
+are the paper's: the full state measured, no wind.
 
-- with the MAVLink face (``autopilot.gcs``) present: plant *and* autopilot as
-  processes (``python -m sitl --lockstep`` + ``python -m autopilot``), the test a
-  ground station on the API port 14540+i, driving only through MAVLink (MISSION_*,
-  COMMAND_LONG, MANUAL_CONTROL, PARAM_SET, HEARTBEAT); figures from the plant's truth
-  log and the autopilot's control log;
-- without it: the plant process and the autopilot object over the real HIL link, the
-  test playing the MAVLink face by calling the Commander each frame.
-
-Conditions are the paper's: the full state measured (``--estimator truth``), no wind.
+The exception is the §4.3 profile on the EKF: the plant process (``UdpFlight``, on
+``gcs_tools.testing.SitlPlant``) and the autopilot object over the real HIL link, the test
+calling the Commander each frame as the MAVLink face would.
 """
 
 from __future__ import annotations
 
 import math
-import socket
 
 import numpy as np
 import pytest
@@ -24,13 +22,12 @@ from pymavlink.dialects.v20 import all as mavlink
 
 from autopilot.flight_params import DEFAULTS
 from autopilot.geo import global_from_ned
-from autopilot.vehicle_api import FlightMode, MissionItem, MissionType
-from flight_procs import MavlinkFlight, UdpFlight, gcs_available
+from autopilot.vehicle_api import MissionItem, MissionType
+from flight_procs import MavlinkFlight, UdpFlight
 
 NAN = float("nan")
 HOME = (50.2885, 18.6773, 0.0)          # the plant's default home (sitl.plant.DEFAULT_HOME)
 AIRBORNE_10M = {"position_ned_m": [0.0, 0.0, -10.0], "airborne": True}
-MAVLINK = gcs_available()
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 LQR_OPERATOR = 1                                     # control.npy's operator-mode code
 
@@ -53,14 +50,6 @@ def square_items():
 
 def helix_items():
     return [wp(0, 10, 0, 16, cmd=18, p1=2, p3=5.0)]
-
-
-def to_plant(port: int, msg) -> None:
-    """A MAVLink message straight to the plant's own component (SIM_* params, failures)."""
-    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.sendto(msg.pack(mav), ("127.0.0.1", port))
-    s.close()
 
 
 def first_time(t, cond):
@@ -104,35 +93,19 @@ def check_operator_4_2(t, p, v, release_s=7.0):
 
 
 def test_operator_mode_paper_4_2(tmp_path):
-    if MAVLINK:
-        # paced at 2x real time: the sticks are sent on the wall clock
-        with MavlinkFlight(tmp_path, 31, initial_state=AIRBORNE_10M, speed=2.0) as m:
-            # the vehicle holds from its start: the test's clock starts when it connects
-            t0 = m.sim_s
-            m.wait_sim(t0 + 1.0, each=lambda: m.manual(0, 0, 500, 0))
-            m.manual(0, 0, 500, 0)
-            assert m.set_mode("position") == ACCEPTED
-            m.wait_sim(t0 + 7.0, each=lambda: m.manual(143, 0, 500, 0))   # 143/1000·35° = 5°
-            release = m.sim_s
-            m.wait_sim(t0 + 14.0, each=lambda: m.manual(0, 0, 500, 0))
-        t, p, v = truth_arrays(m.truth())
-        k = (t >= t0) & (t <= t0 + 14.0)
-        check_operator_4_2(t[k] - t0, p[k], v[k], release_s=release - t0)
-        return
-    f = UdpFlight(tmp_path, initial_state=AIRBORNE_10M, start_airborne=True)
-    st = {}
-
-    def script(ap):
-        c, t = ap.commander, ap.state.t_s
-        if t >= 1.0 and "mode" not in st:
-            c.manual_control(0, 0, 500, 0)
-            st["mode"] = c.set_mode(FlightMode.POSITION)
-        c.manual_control(143 if 1.0 <= t < 7.0 else 0, 0, 500, 0)
-
-    a = f.run(14.0, script)
-    assert st["mode"].ok
-    check_operator_4_2(a["t"], a["x"][:, :3], a["x"][:, 3:6])
-    assert set(a["sp_mode"][(a["t"] > 1.5) & (a["t"] < 7.0)]) == {"operator"}
+    # paced at 2x real time: the sticks are sent on the wall clock
+    with MavlinkFlight(tmp_path, 31, initial_state=AIRBORNE_10M, speed=2.0) as m:
+        # the vehicle holds from its start: the test's clock starts when it connects
+        t0 = m.sim_s
+        m.wait_sim(t0 + 1.0, each=lambda: m.manual(0, 0, 500, 0))
+        m.manual(0, 0, 500, 0)
+        assert m.set_mode("position") == ACCEPTED
+        m.wait_sim(t0 + 7.0, each=lambda: m.manual(143, 0, 500, 0))   # 143/1000·35° = 5°
+        release = m.sim_s
+        m.wait_sim(t0 + 14.0, each=lambda: m.manual(0, 0, 500, 0))
+    t, p, v = truth_arrays(m.truth())
+    k = (t >= t0) & (t <= t0 + 14.0)
+    check_operator_4_2(t[k] - t0, p[k], v[k], release_s=release - t0)
 
 
 # --- the paper's §4.3 automatic test ----------------------------------------------------------
@@ -153,30 +126,15 @@ def check_profile_4_3(t, p, v):
 
 
 def test_automatic_mode_paper_4_3(tmp_path):
-    if MAVLINK:
-        with MavlinkFlight(tmp_path, 32, initial_state=AIRBORNE_10M) as m:
-            m.wait("HOME_POSITION", 60)                    # global items need home
-            assert m.upload_mission(paper_4_3_items()) == mavlink.MAV_MISSION_ACCEPTED
-            m.run_for(1.0)
-            assert m.set_mode("mission") == ACCEPTED
-            m.run_for(28.0)
-            m.wait("MISSION_ITEM_REACHED", 10.0, lambda r: r.seq == 3)
-        assert m.reached == [1, 3]
-        check_profile_4_3(*truth_arrays(m.truth()))
-        return
-    f = UdpFlight(tmp_path, initial_state=AIRBORNE_10M, start_airborne=True)
-    f.cmd.missions.replace(MissionType.MISSION, paper_4_3_items())
-    reached = []
-    f.cmd.missions.on_reached.append(reached.append)
-    st = {}
-
-    def script(ap):
-        if ap.state.t_s >= 1.0 and "go" not in st:
-            st["go"] = ap.commander.start_mission()
-
-    a = f.run(28.0, script)
-    assert st["go"].ok and reached == [1, 3]
-    check_profile_4_3(a["t"], a["x"][:, :3], a["x"][:, 3:6])
+    with MavlinkFlight(tmp_path, 32, initial_state=AIRBORNE_10M) as m:
+        m.wait("HOME_POSITION", 60)                    # global items need home
+        assert m.upload_mission(paper_4_3_items()) == mavlink.MAV_MISSION_ACCEPTED
+        m.run_for(1.0)
+        assert m.set_mode("mission") == ACCEPTED
+        m.run_for(28.0)
+        m.wait("MISSION_ITEM_REACHED", 10.0, lambda r: r.seq == 3)
+    assert m.reached == [1, 3]
+    check_profile_4_3(*truth_arrays(m.truth()))
 
 
 def test_automatic_mode_paper_4_3_with_the_estimator(tmp_path):
@@ -228,39 +186,20 @@ def test_automatic_mode_paper_4_3_with_the_estimator(tmp_path):
 
 # --- a mission from the ground through Return -------------------------------------------------
 def test_four_waypoint_mission_return_lands_home_and_disarms(tmp_path):
-    if MAVLINK:
-        with MavlinkFlight(tmp_path, 33) as m:
-            m.wait("HOME_POSITION", 60)
-            assert m.upload_mission(square_items()) == mavlink.MAV_MISSION_ACCEPTED
-            m.run_for(1.0)
-            assert m.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
-            assert m.command(mavlink.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
-            t_go = m.sim_s
-            m.wait("HEARTBEAT", 200, lambda h: h.get_srcComponent() == 1 and
-                   h.rx_sim_s > t_go + 10 and
-                   not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        t, p, v = truth_arrays(m.truth())
-        assert m.reached == [0, 1, 2, 3, 4, 5]
-        armed = m.control()["armed"]
-        assert armed.max() == 1.0 and armed[-1] == 0.0                # disarmed by itself
-    else:
-        f = UdpFlight(tmp_path)
-        f.cmd.missions.replace(MissionType.MISSION, square_items())
-        reached = []
-        f.cmd.missions.on_reached.append(reached.append)
-        st = {}
-
-        def script(ap):
-            c = ap.commander
-            if "arm" not in st and ap.source.ready() and ap.home() is not None:
-                st["go"] = c.start_mission()
-                st["arm"] = c.arm()
-
-        a = f.run(90.0, script, stop=lambda ap: "arm" in st and not ap.flight.armed)
-        assert st["go"].ok and st["arm"].ok
-        assert not a["armed"][-1], "did not disarm by itself"
-        assert reached == [0, 1, 2, 3, 4, 5]
-        p = a["x"][:, :3]
+    with MavlinkFlight(tmp_path, 33) as m:
+        m.wait("HOME_POSITION", 60)
+        assert m.upload_mission(square_items()) == mavlink.MAV_MISSION_ACCEPTED
+        m.run_for(1.0)
+        assert m.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+        assert m.command(mavlink.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
+        t_go = m.sim_s
+        m.wait("HEARTBEAT", 200, lambda h: h.get_srcComponent() == 1 and
+               h.rx_sim_s > t_go + 10 and
+               not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    t, p, v = truth_arrays(m.truth())
+    assert m.reached == [0, 1, 2, 3, 4, 5]
+    armed = m.control()["armed"]
+    assert armed.max() == 1.0 and armed[-1] == 0.0                # disarmed by itself
     assert np.hypot(p[-1, 0], p[-1, 1]) < 1.0                      # within 1 m of home
     assert p[:, 2].min() < -4.5                                      # it did fly
     print(f"\nmission: landed {np.hypot(p[-1, 0], p[-1, 1]) * 100:.1f} cm from home")
@@ -278,68 +217,37 @@ def check_helix(t, p, turning):
 
 
 def test_loiter_turns_helix(tmp_path):
-    if MAVLINK:
-        with MavlinkFlight(tmp_path, 34, initial_state=AIRBORNE_10M) as m:
-            m.wait("HOME_POSITION", 60)
-            assert m.upload_mission(helix_items()) == mavlink.MAV_MISSION_ACCEPTED
-            m.run_for(0.5)
-            assert m.set_mode("mission") == ACCEPTED
-            m.run_for(43.5)
-        t, p, v = truth_arrays(m.truth())
-        speed = np.linalg.norm(v, axis=1)
-        # the turns: from the stop at the circle's entry point (5, 0) to the end
-        t_entry = first_time(t, (np.hypot(p[:, 0] - 5.0, p[:, 1]) < 0.3) & (speed < 0.05))
-        check_helix(t, p, t > t_entry)
-        return
-    f = UdpFlight(tmp_path, initial_state=AIRBORNE_10M, start_airborne=True)
-    f.cmd.missions.replace(MissionType.MISSION, helix_items())
-    names = []
-    st = {}
-
-    def script(ap):
-        if ap.state.t_s >= 0.5 and "go" not in st:
-            st["go"] = ap.commander.start_mission()
-        names.append(ap.flight.step.name if ap.flight.step else "")
-
-    a = f.run(44.0, script)
-    check_helix(a["t"], a["x"][:, :3], np.array(names) == "mission: loiter turns")
+    with MavlinkFlight(tmp_path, 34, initial_state=AIRBORNE_10M) as m:
+        m.wait("HOME_POSITION", 60)
+        assert m.upload_mission(helix_items()) == mavlink.MAV_MISSION_ACCEPTED
+        m.run_for(0.5)
+        assert m.set_mode("mission") == ACCEPTED
+        m.run_for(43.5)
+    t, p, v = truth_arrays(m.truth())
+    speed = np.linalg.norm(v, axis=1)
+    # the turns: from the stop at the circle's entry point (5, 0) to the end
+    t_entry = first_time(t, (np.hypot(p[:, 0] - 5.0, p[:, 1]) < 0.3) & (speed < 0.05))
+    check_helix(t, p, t > t_entry)
 
 
 # --- failsafes, triggered in the plant or on the link ------------------------------------------------
 def test_gps_failure_lands_in_place_and_disarms(tmp_path):
     start = {"position_ned_m": [2.0, 1.0, -4.0], "airborne": True}
     delay = DEFAULTS["COM_POS_FS_DELAY"]
-    if MAVLINK:
-        with MavlinkFlight(tmp_path, 35, initial_state=start) as m:
-            m.run_for(1.0)
-            assert m.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SENSOR_GPS,
-                             mavlink.FAILURE_TYPE_OFF, 0) == ACCEPTED
-            t_off = m.sim_s
-            m.wait("HEARTBEAT", 120, lambda h: h.get_srcComponent() == 1 and
-                   h.rx_sim_s > t_off + 2 and
-                   not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        t_inject = m.plant_event_time("gps failure: off")
-        ctl = m.control()
-        t_land = first_time(ctl["t_s"], (ctl["t_s"] > t_inject) & (ctl["mode"] == LQR_OPERATOR))
-        armed = ctl["armed"]
-        p_end = truth_arrays(m.truth())[1][-1]
-        assert any("GPS lost" in s for s in m.texts)
-    else:
-        f = UdpFlight(tmp_path, initial_state=start, start_airborne=True)
-        st = {}
-
-        def script(ap):
-            if ap.state.t_s >= 1.0 and "inject" not in st:
-                st["inject"] = ap.state.t_s
-                to_plant(f.plant.port, ap.hil.mav.command_long_encode(
-                    1, 25, mavlink.MAV_CMD_INJECT_FAILURE, 0, mavlink.FAILURE_UNIT_SENSOR_GPS,
-                    mavlink.FAILURE_TYPE_OFF, 0, 0, 0, 0, 0))
-
-        a = f.run(20.0, script, stop=lambda ap: "inject" in st and not ap.flight.armed)
-        t_inject = st["inject"]
-        t_land = first_time(a["t"], a["mode"] == "land")
-        armed = a["armed"]
-        p_end = a["x"][-1, :3]
+    with MavlinkFlight(tmp_path, 35, initial_state=start) as m:
+        m.run_for(1.0)
+        assert m.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SENSOR_GPS,
+                         mavlink.FAILURE_TYPE_OFF, 0) == ACCEPTED
+        t_off = m.sim_s
+        m.wait("HEARTBEAT", 120, lambda h: h.get_srcComponent() == 1 and
+               h.rx_sim_s > t_off + 2 and
+               not h.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    t_inject = m.plant_event_time("gps failure: off")
+    ctl = m.control()
+    t_land = first_time(ctl["t_s"], (ctl["t_s"] > t_inject) & (ctl["mode"] == LQR_OPERATOR))
+    armed = ctl["armed"]
+    p_end = truth_arrays(m.truth())[1][-1]
+    assert any("GPS lost" in s for s in m.texts)
     assert t_land is not None and t_land - t_inject <= delay + 1.0   # GPS at 10 Hz, then delay
     print(f"\nGPS loss: land after {t_land - t_inject:.3f} s (timeout {delay:g} s), landed "
           f"{np.hypot(p_end[0] - 2.0, p_end[1] - 1.0) * 100:.1f} cm from the spot")
@@ -349,31 +257,16 @@ def test_gps_failure_lands_in_place_and_disarms(tmp_path):
 
 def test_battery_low_returns(tmp_path):
     start = {"position_ned_m": [5.0, 0.0, -5.0], "airborne": True}
-    if MAVLINK:
-        with MavlinkFlight(tmp_path, 36, initial_state=start) as m:
-            m.run_for(1.0)
-            # the plant's SIM_BAT_SOC, routed through the autopilot to the plant component
-            m.link.mav.param_set_send(1 + m.instance, 25, b"SIM_BAT_SOC", 0.12,
-                                      mavlink.MAV_PARAM_TYPE_REAL32)
-            m.run_for(3.0)
-        t_set = m.plant_event_time("SIM_BAT_SOC")
-        ctl = m.control()
-        t_ret = return_started(ctl, t_set)
-        assert any("battery low" in s for s in m.texts)
-    else:
-        f = UdpFlight(tmp_path, initial_state=start, start_airborne=True)
-        st = {}
-
-        def script(ap):
-            if ap.state.t_s >= 1.0 and "soc" not in st:
-                st["soc"] = ap.state.t_s
-                to_plant(f.plant.port, ap.hil.mav.param_set_encode(
-                    1, 25, b"SIM_BAT_SOC", 0.12, mavlink.MAV_PARAM_TYPE_REAL32))
-
-        a = f.run(4.0, script)
-        t_set = st["soc"]
-        t_ret = first_time(a["t"], a["mode"] == "return")
-        assert any("battery low" in s for _, s in f.cmd.announcements)
+    with MavlinkFlight(tmp_path, 36, initial_state=start) as m:
+        m.run_for(1.0)
+        # the plant's SIM_BAT_SOC, routed through the autopilot to the plant component
+        m.link.mav.param_set_send(1 + m.instance, 25, b"SIM_BAT_SOC", 0.12,
+                                  mavlink.MAV_PARAM_TYPE_REAL32)
+        m.run_for(3.0)
+    t_set = m.plant_event_time("SIM_BAT_SOC")
+    ctl = m.control()
+    t_ret = return_started(ctl, t_set)
+    assert any("battery low" in s for s in m.texts)
     assert t_ret is not None and t_ret - t_set <= 1.0                # BATTERY_STATUS at 10 Hz
     print(f"\nbattery low: return after {t_ret - t_set:.3f} s")
 
@@ -381,79 +274,43 @@ def test_battery_low_returns(tmp_path):
 def test_ground_station_heartbeat_loss_returns(tmp_path):
     start = {"position_ned_m": [5.0, 0.0, -5.0], "airborne": True}
     timeout = 3.0
-    if MAVLINK:
-        # Real time at 1x.  Heartbeats leave on the wall clock (5 Hz).  COM_DL_LOSS_T runs
-        # on two clocks (autopilot/gcs/heartbeat.py): the face's wall-clock monitor and the
-        # commander's on the plant's clock; the loss is declared when either expires.  A
-        # busy machine runs the plant slower than 1x, so then the wall clock fires first.
-        with MavlinkFlight(tmp_path, 37, initial_state=start, speed=1.0) as m:
-            m.link.mav.param_set_send(1 + m.instance, 1, b"COM_DL_LOSS_T", timeout,
-                                      mavlink.MAV_PARAM_TYPE_REAL32)
-            m.run_for(2.0)
-            m.send_heartbeats = False
-            t_stop = m.sim_s
-            m.wait_sim(t_stop + timeout + 2.0)
-        ctl = m.control()
-        t_ret = return_started(ctl, t_stop)
-        assert any("ground station" in s for s in m.texts)
-        # Not before the time-out on one of the clocks.  Sim: the vehicle heard the last
-        # heartbeat no earlier than the sim time this GCS knew when it sent it (that view
-        # lags, never leads).  Wall: it heard it after it left, and the announcement of the
-        # loss arrives after the loss.
-        k_hb = max(k for k, s in enumerate(m.heartbeat_sim_s) if s <= t_stop)
-        wall_lost = next(w for w, s in zip(m.text_wall, m.texts) if "ground station" in s)
-        wall_after = wall_lost - m.heartbeat_wall[k_hb]
-        assert (t_ret is not None and t_ret > m.heartbeat_sim_s[k_hb] + timeout
-                or wall_after > timeout), (t_ret, m.heartbeat_sim_s[k_hb], wall_after)
-        # ... and by the wall time-out at the latest: + the face's slow tick (0.1 s) and
-        # this process's lag in reading the announcement (≤ 1 s on a loaded machine)
-        assert wall_after <= timeout + 1.0, wall_after
-        # (no bound on the plant's clock: paced lockstep catches up after a stall, so
-        # simulated time can outrun the wall clock for a while)
-        return
-    else:
-        f = UdpFlight(tmp_path, initial_state=start, start_airborne=True)
-        f.cmd.set_param_override("COM_DL_LOSS_T", timeout)
-        t_stop = 2.0
-
-        def script(ap):
-            if ap.state.t_s < t_stop:
-                ap.commander.gcs_link(seen=True)
-
-        a = f.run(t_stop + timeout + 2.0, script)
-        t_ret = first_time(a["t"], a["mode"] == "return")
-    # In-process the link is seen on every tick until t_stop and COM_DL_LOSS_T runs on the
-    # plant's clock: the return comes after it, within the face's slow tick (0.1 s) + margin
-    assert t_ret is not None and t_stop + timeout - 0.3 < t_ret <= t_stop + timeout + 1.0, (
-        t_ret, t_stop)
-    print(f"\nGCS loss: return {t_ret - t_stop:.3f} s after the last heartbeat (timeout "
-          f"{timeout:g} s)")
+    # Real time at 1x.  Heartbeats leave on the wall clock (5 Hz).  COM_DL_LOSS_T runs
+    # on two clocks (autopilot/gcs/heartbeat.py): the face's wall-clock monitor and the
+    # commander's on the plant's clock; the loss is declared when either expires.  A
+    # busy machine runs the plant slower than 1x, so then the wall clock fires first.
+    with MavlinkFlight(tmp_path, 37, initial_state=start, speed=1.0) as m:
+        m.link.mav.param_set_send(1 + m.instance, 1, b"COM_DL_LOSS_T", timeout,
+                                  mavlink.MAV_PARAM_TYPE_REAL32)
+        m.run_for(2.0)
+        m.send_heartbeats = False
+        t_stop = m.sim_s
+        m.wait_sim(t_stop + timeout + 2.0)
+    ctl = m.control()
+    t_ret = return_started(ctl, t_stop)
+    assert any("ground station" in s for s in m.texts)
+    # Not before the time-out on one of the clocks.  Sim: the vehicle heard the last
+    # heartbeat no earlier than the sim time this GCS knew when it sent it (that view
+    # lags, never leads).  Wall: it heard it after it left, and the announcement of the
+    # loss arrives after the loss.
+    k_hb = max(k for k, s in enumerate(m.heartbeat_sim_s) if s <= t_stop)
+    wall_lost = next(w for w, s in zip(m.text_wall, m.texts) if "ground station" in s)
+    wall_after = wall_lost - m.heartbeat_wall[k_hb]
+    assert (t_ret is not None and t_ret > m.heartbeat_sim_s[k_hb] + timeout
+            or wall_after > timeout), (t_ret, m.heartbeat_sim_s[k_hb], wall_after)
+    # ... and by the wall time-out at the latest: + the face's slow tick (0.1 s) and
+    # this process's lag in reading the announcement (≤ 1 s on a loaded machine)
+    assert wall_after <= timeout + 1.0, wall_after
+    # (no bound on the plant's clock: paced lockstep catches up after a stall, so
+    # simulated time can outrun the wall clock for a while)
 
 
 def test_arming_refused_with_a_reason(tmp_path):
-    if MAVLINK:
-        with MavlinkFlight(tmp_path, 38) as m:
-            m.run_for(0.5)
-            m.link.mav.param_set_send(1 + m.instance, 25, b"SIM_BAT_SOC", 0.1,
-                                      mavlink.MAV_PARAM_TYPE_REAL32)
-            # the pilot sees the charge drop, then tries to arm
-            m.wait("BATTERY_STATUS", 10, lambda b: 0 <= b.battery_remaining <= 10)
-            assert m.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != ACCEPTED
-            m.wait("STATUSTEXT", 10, lambda s: "Arming denied" in s.text)
-        assert any("Arming denied" in s and "battery" in s for s in m.texts)
-        return
-    f = UdpFlight(tmp_path)
-    st = {}
-
-    def script(ap):
-        t = ap.state.t_s
-        if t >= 0.5 and "soc" not in st:
-            st["soc"] = True
-            to_plant(f.plant.port, ap.hil.mav.param_set_encode(
-                1, 25, b"SIM_BAT_SOC", 0.1, mavlink.MAV_PARAM_TYPE_REAL32))
-        if t >= 2.0 and "arm" not in st:
-            st["arm"] = ap.commander.arm()
-
-    f.run(2.1, script)
-    assert not st["arm"].ok and "battery" in st["arm"].reason
-    assert any(s.startswith("Arming denied") and "battery" in s for _, s in f.cmd.announcements)
+    with MavlinkFlight(tmp_path, 38) as m:
+        m.run_for(0.5)
+        m.link.mav.param_set_send(1 + m.instance, 25, b"SIM_BAT_SOC", 0.1,
+                                  mavlink.MAV_PARAM_TYPE_REAL32)
+        # the pilot sees the charge drop, then tries to arm
+        m.wait("BATTERY_STATUS", 10, lambda b: 0 <= b.battery_remaining <= 10)
+        assert m.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != ACCEPTED
+        m.wait("STATUSTEXT", 10, lambda s: "Arming denied" in s.text)
+    assert any("Arming denied" in s and "battery" in s for s in m.texts)

@@ -1,8 +1,8 @@
 """Processes and small MAVLink peers for the reliability tests (real processes, real UDP).
 
-- :class:`Plant`: ``python -m sitl`` on a free port with a control port, always stopped.
 - :class:`Peer`: a socket posing as an autopilot (or as a stranger): answers the plant's
-  sensor frames with HIL_ACTUATOR_CONTROLS, sends HEARTBEATs, counts what it got.
+  sensor frames with HIL_ACTUATOR_CONTROLS, sends HEARTBEATs, counts what it got; the plant
+  alone is ``gcs_tools.testing.SitlPlant``.
 - :func:`up`: ``quadsitl up`` for one instance, in real time or lockstep
   (``gcs.sim.Sim``, the plugin's vehicle), with the pymavlink ground station of that harness.
 
@@ -11,58 +11,16 @@ Every wait is a socket receive with a wall-clock time-out; nothing sleeps blindl
 
 from __future__ import annotations
 
-import os
 import select
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 from pymavlink.dialects.v20 import all as mavlink
 
-from gcs.sim import REPO, Sim
+from gcs.sim import Sim
 
 M = mavlink
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-class Plant:
-    """``python -m sitl --port P --control-port C --run-dir D ...``."""
-
-    def __init__(self, run_dir: Path, *args):
-        self.port = free_udp_port()
-        self.control_port = free_udp_port()
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.argv = [sys.executable, "-m", "sitl", "--port", str(self.port), "--control-port",
-                     str(self.control_port), "--run-dir", str(self.run_dir), *map(str, args)]
-
-    def __enter__(self) -> "Plant":
-        self.out = open(self.run_dir / "plant.log", "w")
-        self.proc = subprocess.Popen(self.argv, stdout=self.out, stderr=subprocess.STDOUT,
-                                     env=dict(os.environ, PYTHONPATH=str(REPO)), cwd=REPO)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.out.close()
-
-    def log(self) -> str:
-        return (self.run_dir / "plant.log").read_text()
 
 
 class Peer:
@@ -74,7 +32,7 @@ class Peer:
     :meth:`hello` is called.
     """
 
-    def __init__(self, target, system_id: int = 1, component_id: int = 1,
+    def __init__(self, target, *, system_id: int, component_id: int = 1,
                  controls=(0.0, 0.0, 0.0, 0.0), armed: bool = False, answer: bool = True):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))

@@ -13,7 +13,9 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
 
-from .procs import Peer, Plant, pump, up
+from gcs_tools.testing import SitlPlant
+
+from .procs import Peer, pump, up
 
 M = mavlink
 INSTANCE = 21
@@ -80,13 +82,13 @@ def test_second_autopilot_ignored_while_first_alive_then_takes_over(tmp_path):
     first falls silent, the second takes over after the plant's 0.5 s peer time-out (with
     its HEARTBEAT, as a restarted autopilot does), the plant logs it, and no frame is
     lost."""
-    with Plant(tmp_path, "--lockstep", "--duration", 2.0) as plant:
+    with SitlPlant(tmp_path, plant_args=("--duration", 2.0)) as plant:
         target = ("127.0.0.1", plant.port)
-        first = Peer(target)
-        second = Peer(target)
+        first = Peer(target, system_id=plant.system_id)
+        second = Peer(target, system_id=plant.system_id)
         try:
             pump([first], 5.0, until=lambda: len(first.frames) >= 5)
-            assert len(first.frames) >= 5, plant.log()
+            assert len(first.frames) >= 5, plant.output()
             pump([first, second], 2.0, until=lambda: len(first.frames) >= 200)
             got_while_first_alive = list(second.frames)
             n_first = len(first.frames)
@@ -99,7 +101,7 @@ def test_second_autopilot_ignored_while_first_alive_then_takes_over(tmp_path):
             first.close()
             second.close()
         assert plant.proc.wait(20) == 0
-        log = plant.log()
+        log = plant.output()
     assert n_first >= 200 and got_while_first_alive == []
     # the plant waited for 0.5 s of silence (wall), then took the second at its heartbeat
     # (every 0.2 s here): 0.5 to 0.7 s, plus scheduling on a loaded machine
@@ -113,8 +115,8 @@ def test_second_autopilot_ignored_while_first_alive_then_takes_over(tmp_path):
 def test_sim_controls_only_through_the_autopilot_or_the_control_port(tmp_path):
     """A tool on its own socket gets no SIM_* parameter and no failure injection on the
     HIL port, and the plant applies nothing of it; on the control port it is served."""
-    with Plant(tmp_path, "--lockstep", "--duration", 0.4) as plant:
-        ap = Peer(("127.0.0.1", plant.port))
+    with SitlPlant(tmp_path, plant_args=("--duration", 0.4)) as plant:
+        ap = Peer(("127.0.0.1", plant.port), system_id=plant.system_id)
         tool_hil = Peer(("127.0.0.1", plant.port), system_id=255, component_id=190,
                         answer=False)
         tool_ctl = Peer(("127.0.0.1", plant.control_port), system_id=255, component_id=190,
@@ -125,9 +127,9 @@ def test_sim_controls_only_through_the_autopilot_or_the_control_port(tmp_path):
             pump([ap], 5.0, until=lambda: len(ap.frames) >= 5)
             ap.answer = False             # the plant now waits (lockstep) and serves the tools
             for t in (tool_hil, tool_ctl):
-                t.send(t.mav.param_set_encode(1, 25, b"SIM_WIND_SPD", 9.0,
+                t.send(t.mav.param_set_encode(plant.system_id, 25, b"SIM_WIND_SPD", 9.0,
                                               M.MAV_PARAM_TYPE_REAL32))
-                t.send(t.mav.command_long_encode(1, 25, M.MAV_CMD_INJECT_FAILURE, 0,
+                t.send(t.mav.command_long_encode(plant.system_id, 25, M.MAV_CMD_INJECT_FAILURE, 0,
                                                  M.FAILURE_UNIT_SYSTEM_MOTOR,
                                                  M.FAILURE_TYPE_OFF, 1, 0, 0, 0, 0))
             pump([ap, tool_hil, tool_ctl], 1.0,
@@ -140,7 +142,7 @@ def test_sim_controls_only_through_the_autopilot_or_the_control_port(tmp_path):
         finally:
             for p in (ap, tool_hil, tool_ctl):
                 p.close()
-        log = plant.log()
+        log = plant.output()
     assert tool_hil.other == [], tool_hil.other
     kinds = {m.get_type() for m in tool_ctl.other}
     assert {"PARAM_VALUE", "COMMAND_ACK"} <= kinds, tool_ctl.other

@@ -9,8 +9,7 @@ import sys
 
 import pytest
 
-from harness import (REFERENCE_DURATION_S, REFERENCE_SEED, REPO, PlantProcess, Responder,
-                     airborne_args, feedback_policy)
+from harness import REPO, Responder, feedback_policy, reference_plant
 
 
 @pytest.fixture(scope="session")
@@ -58,14 +57,12 @@ def reference_run(tmp_path_factory, u_hover, warm_kernels):
     truth log byte for byte.
     """
     run_dir = tmp_path_factory.mktemp("reference")
-    with PlantProcess(run_dir, "--lockstep", "--seed", REFERENCE_SEED, "--duration",
-                      REFERENCE_DURATION_S, *airborne_args(run_dir)) as plant:
-        r = Responder(plant.port, feedback_policy(u_hover))
+    with reference_plant(run_dir) as plant:
+        r = Responder(plant.port, feedback_policy(u_hover), system_id=plant.system_id)
         try:
             r.run_to_exit(plant)
         finally:
             r.close()
         assert plant.wait(10) == 0, plant.output()
     return {"dir": run_dir, "bytes": plant.truth_bytes(), "truth": plant.truth(),
-            "frames": r.frames, "args": ["--lockstep", "--seed", str(REFERENCE_SEED),
-                                          "--duration", str(REFERENCE_DURATION_S)]}
+            "frames": r.frames}

@@ -1,7 +1,7 @@
-"""Test harness: the plant as a real process and a small autopilot stand-in over real UDP.
+"""Test harness: a small autopilot stand-in and tools over real UDP, for the plant as a
+real process (:class:`gcs_tools.testing.SitlPlant`, on a leased instance: system 1+N, HIL
+port 4560+N, control port 4600+N).
 
-- :class:`PlantProcess` starts ``python -m sitl --port P --run-dir D ...`` and always
-  stops it (SIGTERM, then SIGKILL) when the ``with`` block ends.
 - :class:`Responder` is the autopilot stand-in: it answers each HIL_SENSOR frame with
   HIL_ACTUATOR_CONTROLS from a policy, records what it saw and can stop in front of a
   given simulated time (the plant then waits, in lockstep, for as long as the test
@@ -16,18 +16,17 @@ No wall-clock sleeps: every wait is a socket receive with a timeout.
 from __future__ import annotations
 
 import gc
-import os
 import random
 import select
 import socket
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
-import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
+
+from gcs_tools.testing import SitlPlant
 
 REPO = Path(__file__).resolve().parents[2]
 PLANT_COMPONENT = mavlink.MAV_COMP_ID_USER1     # 25, the plant's own component
@@ -36,32 +35,21 @@ REFERENCE_SEED = 3                              # the shared reference run (conf
 REFERENCE_DURATION_S = 1.5
 
 
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+def airborne(z_m: float = -10.0, attitude_e123_deg=(0.0, 0.0, 0.0),
+             velocity_ned_m_s=(0.0, 0.0, 0.0)) -> dict:
+    """An initial state (``SitlPlant(initial_state=...)``): in the air at height -z_m,
+    rotors at the hover trim."""
+    return {"position_ned_m": [0.0, 0.0, float(z_m)],
+            "velocity_ned_m_s": list(map(float, velocity_ned_m_s)),
+            "attitude_e123_deg": list(map(float, attitude_e123_deg)), "airborne": True}
 
 
-def write_initial_state(path: Path, position_ned_m=(0.0, 0.0, -10.0),
-                        attitude_e123_deg=(0.0, 0.0, 0.0), airborne: bool = True,
-                        velocity_ned_m_s=(0.0, 0.0, 0.0)) -> Path:
-    """An ``--initial-state`` YAML file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(
-        f"position_ned_m: {list(map(float, position_ned_m))}\n"
-        f"velocity_ned_m_s: {list(map(float, velocity_ned_m_s))}\n"
-        f"attitude_e123_deg: {list(map(float, attitude_e123_deg))}\n"
-        f"airborne: {'true' if airborne else 'false'}\n")
-    return path
-
-
-def airborne_args(run_dir: Path, z_m: float = -10.0, **kw) -> list:
-    """``--initial-state`` arguments: in the air at height -z_m, rotors at the hover trim."""
-    path = write_initial_state(Path(run_dir) / "initial_state.yaml", (0.0, 0.0, z_m), **kw)
-    return ["--initial-state", str(path)]
+def reference_plant(run_dir, *plant_args) -> SitlPlant:
+    """The plant of the shared reference run (conftest.py ``reference_run``): lockstep,
+    seed 3, airborne at 10 m, 1.5 s; ``plant_args`` are further ``python -m sitl``
+    arguments that must not change its truth log."""
+    return SitlPlant(run_dir, seed=REFERENCE_SEED, initial_state=airborne(),
+                     plant_args=("--duration", REFERENCE_DURATION_S, *plant_args))
 
 
 def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
@@ -73,51 +61,6 @@ def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-
-
-class PlantProcess:
-    """``python -m sitl`` with the given arguments, stopped with SIGTERM on exit."""
-
-    def __init__(self, run_dir: Path, *args: str, port: int | None = None):
-        self.port = port or free_udp_port()
-        # the plant serves parameters and commands from other tools only on this port
-        self.control_port = free_udp_port()
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.args = [sys.executable, "-m", "sitl", "--port", str(self.port),
-                     "--control-port", str(self.control_port),
-                     "--run-dir", str(self.run_dir), *map(str, args)]
-        self.proc = None
-
-    def __enter__(self) -> "PlantProcess":
-        env = dict(os.environ, PYTHONPATH=str(REPO))
-        self.log = open(self.run_dir / "plant.log", "w")
-        self.proc = subprocess.Popen(self.args, stdout=self.log, stderr=subprocess.STDOUT,
-                                     env=env, cwd=REPO)
-        return self
-
-    def running(self) -> bool:
-        return self.proc.poll() is None
-
-    def wait(self, timeout: float = 60.0) -> int:
-        return self.proc.wait(timeout)
-
-    def __exit__(self, *exc) -> None:
-        stop_process(self.proc)
-        self.log.close()
-
-    def output(self) -> str:
-        return (self.run_dir / "plant.log").read_text()
-
-    @property
-    def truth_path(self) -> Path:
-        return self.run_dir / "truth.npy"
-
-    def truth(self) -> np.ndarray:
-        return np.load(self.truth_path)
-
-    def truth_bytes(self) -> bytes:
-        return self.truth_path.read_bytes()
 
 
 def parse_datagram(mav, data: bytes) -> list:
@@ -180,15 +123,17 @@ class Responder:
     ``frames`` lists the ``time_usec`` of every distinct frame in arrival order,
     ``received`` every HIL_SENSOR including resends; ``counts`` counts messages of
     distinct frames only.  ``hook(responder, t_us)``, if given, runs once per distinct
-    frame just before it is answered.
+    frame just before it is answered.  It speaks as the autopilot of the plant's instance:
+    ``system_id`` is the plant's (``SitlPlant.system_id``), component 1.
     """
 
-    def __init__(self, plant_port: int, policy=None, system_id: int = 1, hook=None,
+    def __init__(self, plant_port: int, policy=None, *, system_id: int, hook=None,
                  record: bool = False, address=("127.0.0.1", None), hello_s: float = 0.2):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind(("127.0.0.1", 0))
         self.addr = (address[0], address[1] or plant_port)
+        self.system_id = system_id      # the plant's: 1 + its instance
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self.mav.robust_parsing = True
         self.rx = mavlink.MAVLink(None)
@@ -268,7 +213,7 @@ class Responder:
         return t_us
 
     def run(self, until_s: float = float("inf"), wall_timeout: float = 120.0,
-            plant: PlantProcess | None = None) -> None:
+            plant: SitlPlant | None = None) -> None:
         """Answer every frame before ``until_s``; return on the first frame at or after it.
 
         That frame stays unanswered (``pending``), so in lockstep the plant waits at that
@@ -286,7 +231,7 @@ class Responder:
             if enabled:
                 gc.enable()
 
-    def _run(self, until_s: float, wall_timeout: float, plant: PlantProcess | None) -> None:
+    def _run(self, until_s: float, wall_timeout: float, plant: SitlPlant | None) -> None:
         until_us = int(round(until_s * 1e6)) if until_s != float("inf") else 1 << 62
         if self.pending is not None:
             if self.pending >= until_us:
@@ -324,7 +269,7 @@ class Responder:
                     return
                 self._answer(t_us)
 
-    def listen(self, plant: PlantProcess, wall_timeout: float = 60.0) -> None:
+    def listen(self, plant: SitlPlant, wall_timeout: float = 60.0) -> None:
         """Take frames in (``frames``, ``arrival_wall``) without answering, until ``plant`` exits."""
         deadline = time.monotonic() + wall_timeout
         self.sock.setblocking(False)
@@ -366,7 +311,7 @@ class Responder:
                    if t_us - window_s * 1e6 <= t <= t_us]
         return (wall or self.arrival_wall)[t_us] - t_us * 1e-6 / speed - min(offsets)
 
-    def run_to_exit(self, plant: PlantProcess, wall_timeout: float = 120.0) -> None:
+    def run_to_exit(self, plant: SitlPlant, wall_timeout: float = 120.0) -> None:
         """Answer frames until the plant process exits (``--duration``)."""
         self.run(float("inf"), wall_timeout, plant)
         plant.wait(10)
@@ -377,11 +322,12 @@ class Responder:
 
 class SimClient:
     """A tool on its own socket addressing the plant's component (params, commands) on
-    its control port (``PlantProcess.control_port``)."""
+    its control port (``SitlPlant.control_port``) as system ``target_system`` (the
+    plant's, ``SitlPlant.system_id``)."""
 
     def __init__(self, plant_port: int, system_id: int = 255,
-                 component_id: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
-                 target_system: int = 1, target_component: int = PLANT_COMPONENT):
+                 component_id: int = mavlink.MAV_COMP_ID_MISSIONPLANNER, *,
+                 target_system: int, target_component: int = PLANT_COMPONENT):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.addr = ("127.0.0.1", plant_port)

@@ -1,6 +1,6 @@
 """Sim controls over MAVLink: the SIM_* parameter service and MAV_CMD_INJECT_FAILURE, sent to
-the plant's own component (system 1, component 25 = MAV_COMP_ID_USER1) from a separate
-ground-side socket while the plant runs in lockstep (issue 3)."""
+the plant's own component (system 1+N of instance N, component 25 = MAV_COMP_ID_USER1) from
+a separate ground-side socket while the plant runs in lockstep (issue 3)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import all as mavlink
 
-from harness import (PLANT_COMPONENT, PlantProcess, Responder, SimClient, free_udp_port,
-                     voltage_policy)
+from gcs_tools.testing import SitlPlant
+from harness import PLANT_COMPONENT, Responder, SimClient, voltage_policy
 
 pytestmark = pytest.mark.usefixtures("warm_kernels")
 
@@ -30,9 +30,9 @@ def name_of(m) -> str:
 
 def test_param_service_list_read_set_and_refusals(tmp_path):
     from sitl.simparams import PARAMS
-    with PlantProcess(tmp_path, "--lockstep", "--duration", 0.4) as plant:
-        r = Responder(plant.port)
-        sim = SimClient(plant.control_port)
+    with SitlPlant(tmp_path, plant_args=("--duration", 0.4)) as plant:
+        r = Responder(plant.port, system_id=plant.system_id)
+        sim = SimClient(plant.control_port, target_system=plant.system_id)
         try:
             r.run(0.2)                                   # the plant now waits at t = 0.2 s
             listed = sim.param_list()
@@ -43,16 +43,18 @@ def test_param_service_list_read_set_and_refusals(tmp_path):
             not_a_number = sim.param_set("SIM_GUST_SPD", float("nan"))
             read_only = sim.param_set("SIM_RX_BAD", 5.0)
             by_index = sim._request(
-                sim.mav.param_request_read_encode(1, PLANT_COMPONENT, b"", 3),
+                sim.mav.param_request_read_encode(plant.system_id, PLANT_COMPONENT, b"", 3),
                 lambda m: m.get_type() == "PARAM_VALUE" and m.param_index == 3)
             warnings = [m.text for m in sim.seen if m.get_type() == "STATUSTEXT"]
             # an unknown name is ignored (PARAM protocol), nothing comes back
-            sim.send(sim.mav.param_set_encode(1, PLANT_COMPONENT, b"SIM_NO_SUCH", 1.0,
-                                              mavlink.MAV_PARAM_TYPE_REAL32))
+            sim.send(sim.mav.param_set_encode(plant.system_id, PLANT_COMPONENT, b"SIM_NO_SUCH",
+                                              1.0, mavlink.MAV_PARAM_TYPE_REAL32))
             unknown = sim._wait_for(lambda m: m.get_type() == "PARAM_VALUE", 0.3)
             # addressed to another component: not ours
-            other = SimClient(plant.control_port, target_component=mavlink.MAV_COMP_ID_AUTOPILOT1)
-            other.send(other.mav.param_request_list_encode(1, mavlink.MAV_COMP_ID_AUTOPILOT1))
+            other = SimClient(plant.control_port, target_system=plant.system_id,
+                              target_component=mavlink.MAV_COMP_ID_AUTOPILOT1)
+            other.send(other.mav.param_request_list_encode(plant.system_id,
+                                                           mavlink.MAV_COMP_ID_AUTOPILOT1))
             foreign = other._wait_for(lambda m: m.get_type() == "PARAM_VALUE", 0.3)
             other.close()
             r.run_to_exit(plant)
@@ -89,9 +91,10 @@ def test_motor_failure_spins_rotor_1_down_and_gps_failure_drops_the_fix(tmp_path
     # On the ground at 90 % of the hover voltages: the rotors run near hover speed, the
     # vehicle stays put (thrust 0.85 m g), so only the failed rotor changes.
     t_fail, t_fix, T = 1.0, 2.0, 2.6
-    with PlantProcess(tmp_path, "--lockstep", "--duration", T) as plant:
-        r = Responder(plant.port, voltage_policy([0.9 * u for u in u_hover]), record=True)
-        sim = SimClient(plant.control_port)
+    with SitlPlant(tmp_path, plant_args=("--duration", T)) as plant:
+        r = Responder(plant.port, voltage_policy([0.9 * u for u in u_hover]), record=True,
+                      system_id=plant.system_id)
+        sim = SimClient(plant.control_port, target_system=plant.system_id)
         try:
             r.run(t_fail)
             motor_off = sim.command_long(mavlink.MAV_CMD_INJECT_FAILURE,
@@ -168,9 +171,10 @@ def test_place_command_and_truth_geodesy_agree_with_the_gps(tmp_path, u_hover):
     off) and the HIL_STATE_QUATERNION truth must then give the same latitude/longitude,
     both from the flat-Earth mapping around the --home given."""
     home = (47.3977, 8.5456, 488.0)
-    with PlantProcess(tmp_path, "--lockstep", "--duration", 0.8, "--home", *home) as plant:
-        r = Responder(plant.port, voltage_policy(u_hover), record=True)
-        sim = SimClient(plant.control_port)
+    with SitlPlant(tmp_path, plant_args=("--duration", 0.8, "--home", *home)) as plant:
+        r = Responder(plant.port, voltage_policy(u_hover), record=True,
+                      system_id=plant.system_id)
+        sim = SimClient(plant.control_port, target_system=plant.system_id)
         try:
             r.run(0.0)
             assert sim.param_set("SIM_GPS_NOISE", 0.0).param_value == 0.0
@@ -203,11 +207,14 @@ def test_place_command_and_truth_geodesy_agree_with_the_gps(tmp_path, u_hover):
 
 
 def test_instance_offsets_port_and_system_id(tmp_path):
-    base = free_udp_port()
-    with PlantProcess(tmp_path, "--lockstep", "--duration", 0.04, "--instance", 2,
-                      port=base) as plant:
-        r = Responder(base + 2, system_id=3, record=True)
-        sim = SimClient(plant.control_port, target_system=3)
+    # SitlPlant's command line for instance N, python -m sitl --port 4560 --instance N
+    # --control-port 4600+N, binds 4560 + N and is system 1 + N: addressed here by the
+    # numbers, not by the object's properties
+    with SitlPlant(tmp_path, plant_args=("--duration", 0.04)) as plant:
+        n = plant.instance
+        assert n != 0                        # a leased instance: never 0, so it offsets
+        r = Responder(4560 + n, system_id=1 + n, record=True)
+        sim = SimClient(4600 + n, target_system=1 + n)
         try:
             r.run(0.0)
             value = sim.param_get("SIM_TIME")
@@ -219,4 +226,4 @@ def test_instance_offsets_port_and_system_id(tmp_path):
     assert value == 0.0
     assert r.frames == [0, 4000, 8000, 12000, 16000, 20000, 24000, 28000, 32000, 36000]
     assert {(m.get_srcSystem(), m.get_srcComponent()) for m in r.frame_msgs[0]} == {
-        (3, PLANT_COMPONENT)}
+        (1 + n, PLANT_COMPONENT)}

@@ -6,16 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness import (REFERENCE_DURATION_S, REFERENCE_SEED, PlantProcess, Responder,
-                     airborne_args, feedback_policy)
+from gcs_tools.testing import SitlPlant
+from harness import REFERENCE_DURATION_S, REFERENCE_SEED, Responder, airborne, feedback_policy
 
 pytestmark = pytest.mark.usefixtures("warm_kernels")
 
 
-def lockstep_run(run_dir, u_hover, seed, *extra):
-    with PlantProcess(run_dir, "--lockstep", "--seed", seed, "--duration",
-                      REFERENCE_DURATION_S, *airborne_args(run_dir), *extra) as plant:
-        r = Responder(plant.port, feedback_policy(u_hover))
+def lockstep_run(run_dir, u_hover, seed, speed=None):
+    with SitlPlant(run_dir, seed=seed, speed=speed, initial_state=airborne(),
+                   plant_args=("--duration", REFERENCE_DURATION_S)) as plant:
+        r = Responder(plant.port, feedback_policy(u_hover), system_id=plant.system_id)
         try:
             r.run_to_exit(plant)
         finally:
@@ -34,7 +34,7 @@ def test_same_seed_gives_byte_identical_truth_logs(tmp_path, u_hover, reference_
 
 
 def test_speed_factor_does_not_change_the_truth_log(tmp_path, u_hover, reference_run):
-    paced, _ = lockstep_run(tmp_path, u_hover, REFERENCE_SEED, "--speed", 20)
+    paced, _ = lockstep_run(tmp_path, u_hover, REFERENCE_SEED, speed=20)
     assert paced == reference_run["bytes"]
 
 

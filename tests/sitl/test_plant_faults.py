@@ -19,8 +19,9 @@ import pytest
 from pymavlink.dialects.v20 import all as mavlink
 from pymavlink.dialects.v20.all import x25crc
 
-from harness import (REFERENCE_DURATION_S, LossyProxy, PlantProcess, Responder, SimClient,
-                     airborne_args, constant_policy, feedback_policy)
+from gcs_tools.testing import SitlPlant
+from harness import (REFERENCE_DURATION_S, LossyProxy, Responder, SimClient, airborne,
+                     constant_policy, feedback_policy, reference_plant)
 
 pytestmark = pytest.mark.usefixtures("warm_kernels")
 
@@ -41,7 +42,7 @@ def nonfinite(truth: np.ndarray) -> int:
     return int(np.count_nonzero(~np.isfinite(a)))
 
 
-def exit_counters(plant: PlantProcess) -> dict:
+def exit_counters(plant: SitlPlant) -> dict:
     m = re.search(r"\((\d+) frames, (\d+) bad datagrams, (\d+) rejected, (\d+) resent\)",
                   plant.output())
     assert m, plant.output()
@@ -56,13 +57,13 @@ class Fuzzer:
     ever accepted one the trajectory (and the truth log) would change.
     """
 
-    def __init__(self, plant_port: int, seed: int = 1):
+    def __init__(self, plant_port: int, system_id: int, seed: int = 1):
         self.rng = random.Random(seed)
         self.stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.stranger.bind(("127.0.0.1", 0))
         self.stranger.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 16)
         self.plant = ("127.0.0.1", plant_port)
-        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)   # the autopilot's
         self.known_ids = sorted(mavlink.mavlink_map)
         self.sent = {"garbage": 0, "nonfinite": 0, "random_valid": 0, "stale": 0,
                      "nonfinite_own": 0, "nonfinite_stranger": 0}
@@ -126,10 +127,10 @@ class Fuzzer:
 
 def test_fuzzed_datagrams_leave_lockstep_running_counted_and_unchanged(tmp_path, u_hover,
                                                                        reference_run):
-    with PlantProcess(tmp_path, *reference_run["args"], *airborne_args(tmp_path)) as plant:
-        fuzz = Fuzzer(plant.port)
-        r = Responder(plant.port, feedback_policy(u_hover), hook=fuzz)
-        sim = SimClient(plant.control_port)
+    with reference_plant(tmp_path) as plant:
+        fuzz = Fuzzer(plant.port, plant.system_id)
+        r = Responder(plant.port, feedback_policy(u_hover), hook=fuzz, system_id=plant.system_id)
+        sim = SimClient(plant.control_port, target_system=plant.system_id)
         try:
             r.run(REFERENCE_DURATION_S - 0.1)
             sent = dict(fuzz.sent)          # all of it handled before the plant advanced
@@ -159,13 +160,13 @@ def test_fuzzed_datagrams_leave_lockstep_running_counted_and_unchanged(tmp_path,
 
 
 def test_bad_frames_and_rejected_commands_are_counted_exactly(tmp_path):
-    with PlantProcess(tmp_path, "--lockstep", "--duration", 0.1) as plant:
-        r = Responder(plant.port)
-        sim = SimClient(plant.control_port)
+    with SitlPlant(tmp_path, plant_args=("--duration", 0.1)) as plant:
+        r = Responder(plant.port, system_id=plant.system_id)
+        sim = SimClient(plant.control_port, target_system=plant.system_id)
         stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             r.run(0.05)                               # the plant waits at t = 0.052 s
-            mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+            mav = mavlink.MAVLink(None, srcSystem=plant.system_id, srcComponent=1)
             good = mav.hil_actuator_controls_encode(r.pending, [0.5] * 16, 0, 1).pack(mav)
             broken = bytearray(good)
             broken[-2] ^= 0x5A
@@ -198,8 +199,8 @@ def test_bad_frames_and_rejected_commands_are_counted_exactly(tmp_path):
 def test_commands_outside_0_1_are_clamped(tmp_path, u_hover):
     def run(name, controls):
         d = tmp_path / name
-        with PlantProcess(d, "--lockstep", "--duration", 1.0, *airborne_args(d)) as plant:
-            r = Responder(plant.port, constant_policy(controls))
+        with SitlPlant(d, initial_state=airborne(), plant_args=("--duration", 1.0)) as plant:
+            r = Responder(plant.port, constant_policy(controls), system_id=plant.system_id)
             try:
                 r.run_to_exit(plant)
             finally:
@@ -216,14 +217,13 @@ def test_commands_outside_0_1_are_clamped(tmp_path, u_hover):
 
 
 def test_lossy_link_lockstep_recovers_every_frame(tmp_path, u_hover, reference_run):
-    with PlantProcess(tmp_path, *reference_run["args"], "--resend-timeout", 0.01,
-                      *airborne_args(tmp_path)) as plant, \
+    with reference_plant(tmp_path, "--resend-timeout", 0.01) as plant, \
             LossyProxy(plant.port, loss=0.1, seed=5) as proxy:
-        sim = SimClient(plant.control_port)
+        sim = SimClient(plant.control_port, target_system=plant.system_id)
         resends = []
         hook = (lambda resp, t_us: resends.append(sim.param_get("SIM_RESEND"))
                 if t_us == 1_400_000 else None)
-        r = Responder(proxy.port, feedback_policy(u_hover), hook=hook)
+        r = Responder(proxy.port, feedback_policy(u_hover), hook=hook, system_id=plant.system_id)
         try:
             r.run_to_exit(plant, wall_timeout=90)
         finally:
@@ -260,9 +260,10 @@ def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path
     at how busy the machine is.
     """
     speed, timeout_s, T = 4.0, 0.25, 6.0
-    with PlantProcess(tmp_path, "--speed", speed, "--actuator-timeout", timeout_s,
-                      "--duration", T, *airborne_args(tmp_path, z_m=-4.0)) as plant:
-        r = Responder(plant.port, constant_policy([u / 12.46 for u in u_hover]), hello_s=0.01)
+    with SitlPlant(tmp_path, lockstep=False, speed=speed, initial_state=airborne(z_m=-4.0),
+                   plant_args=("--actuator-timeout", timeout_s, "--duration", T)) as plant:
+        r = Responder(plant.port, constant_policy([u / 12.46 for u in u_hover]), hello_s=0.01,
+                      system_id=plant.system_id)
         try:
             r.run(1.2)                      # answer up to 1.2 s, then fall silent
             wall0 = time.monotonic()
@@ -345,13 +346,14 @@ def test_real_time_silent_autopilot_motors_stop_vehicle_falls_and_rests(tmp_path
 
 
 def test_lockstep_survives_an_autopilot_restart(tmp_path, u_hover, reference_run):
-    with PlantProcess(tmp_path, *reference_run["args"], *airborne_args(tmp_path)) as plant:
-        first = Responder(plant.port, feedback_policy(u_hover))
+    with reference_plant(tmp_path) as plant:
+        first = Responder(plant.port, feedback_policy(u_hover), system_id=plant.system_id)
         try:
             first.run(0.6)                  # answers up to 0.596 s, then "crashes"
         finally:
             first.close()
-        second = Responder(plant.port, feedback_policy(u_hover))   # new socket, new port
+        second = Responder(plant.port, feedback_policy(u_hover),   # new socket, new port
+                           system_id=plant.system_id)
         try:
             second.run_to_exit(plant)
         finally:

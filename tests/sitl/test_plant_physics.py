@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness import (PlantProcess, Responder, SimClient, airborne_args, constant_policy,
-                     voltage_policy)
+from gcs_tools.testing import SitlPlant
+from harness import Responder, SimClient, airborne, constant_policy, voltage_policy
 
 pytestmark = pytest.mark.usefixtures("warm_kernels")
 
@@ -45,10 +45,10 @@ def hover_sensitivities(vehicle, trim) -> tuple[float, float]:
 def lockstep_hover(run_dir, policy, duration_s, z_m=-10.0, before=None, at_s=None,
                    seed=0, extra=()):
     """Run airborne at hover in lockstep; ``before(sim)`` runs with the plant held at at_s."""
-    with PlantProcess(run_dir, "--lockstep", "--seed", seed, "--duration", duration_s,
-                      *airborne_args(run_dir, z_m), *extra) as plant:
-        r = Responder(plant.port, policy)
-        sim = SimClient(plant.control_port)
+    with SitlPlant(run_dir, seed=seed, initial_state=airborne(z_m),
+                   plant_args=("--duration", duration_s, *extra)) as plant:
+        r = Responder(plant.port, policy, system_id=plant.system_id)
+        sim = SimClient(plant.control_port, target_system=plant.system_id)
         out = None
         try:
             if before is not None:
@@ -125,8 +125,8 @@ def test_open_loop_hover_at_the_trim_voltages_stays_put(tmp_path, u_hover, hover
 
 
 def ground_run(run_dir, policy, duration_s):
-    with PlantProcess(run_dir, "--lockstep", "--duration", duration_s) as plant:
-        r = Responder(plant.port, policy)
+    with SitlPlant(run_dir, plant_args=("--duration", duration_s)) as plant:
+        r = Responder(plant.port, policy, system_id=plant.system_id)
         try:
             r.run_to_exit(plant)
         finally:

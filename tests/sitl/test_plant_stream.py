@@ -1,8 +1,9 @@
 """The plant process's HIL stream over real UDP: rates, time stamps, the frame's content,
 the accelerometer at rest and the initial attitude (issue 3, "What it must show").
 
-Every test starts ``python -m sitl`` as a real process (tests/sitl/harness.py) and talks
-to it from a stand-in autopilot in lockstep; nothing here sleeps on the wall clock.
+Every test starts ``python -m sitl`` as a real process (``gcs_tools.testing.SitlPlant``)
+and talks to it from a stand-in autopilot (tests/sitl/harness.py) in lockstep; nothing here
+sleeps on the wall clock.
 """
 
 from __future__ import annotations
@@ -12,7 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from harness import FRAME_US, PLANT_COMPONENT, PlantProcess, Responder, SimClient, airborne_args
+from gcs_tools.testing import SitlPlant
+from harness import FRAME_US, PLANT_COMPONENT, Responder, SimClient, airborne
 
 pytestmark = pytest.mark.usefixtures("warm_kernels")
 
@@ -27,9 +29,9 @@ def ground_stream(tmp_path_factory):
     switched off with SIM_ACC_NOISE = 0, so the frames after it read the truth.
     """
     run_dir = tmp_path_factory.mktemp("ground_stream")
-    with PlantProcess(run_dir, "--lockstep", "--seed", 11, "--duration", DURATION_S) as plant:
-        r = Responder(plant.port, record=True)
-        sim = SimClient(plant.control_port)
+    with SitlPlant(run_dir, seed=11, plant_args=("--duration", DURATION_S)) as plant:
+        r = Responder(plant.port, record=True, system_id=plant.system_id)
+        sim = SimClient(plant.control_port, target_system=plant.system_id)
         try:
             r.run(1.0)
             echo = sim.param_set("SIM_ACC_NOISE", 0.0)
@@ -66,7 +68,7 @@ def test_hil_sensor_every_4000_us_nothing_lost_or_reordered(ground_stream):
         msgs = r.frame_msgs[t]
         assert msgs[-1].get_type() == "HIL_SENSOR"                # closes the frame
         assert msgs[-1].time_usec == t
-        assert all((m.get_srcSystem(), m.get_srcComponent()) == (1, PLANT_COMPONENT)
+        assert all((m.get_srcSystem(), m.get_srcComponent()) == (r.system_id, PLANT_COMPONENT)
                    for m in msgs)
         # accelerometer and gyro are fresh in every frame
         assert msgs[-1].fields_updated & 0x3F == 0x3F
@@ -157,9 +159,9 @@ def hamilton(a, b) -> np.ndarray:
 def test_initial_attitude_e123_reported_in_state_quaternion_and_odometry(tmp_path, vehicle):
     from sitl.model.frames import dcm_br_from_e123, dcm_from_quat, quat_from_dcm
     roll, pitch, yaw = (math.radians(20.0),) * 3
-    with PlantProcess(tmp_path, "--lockstep", "--duration", 0.02,
-                      *airborne_args(tmp_path, attitude_e123_deg=(20.0, 20.0, 20.0))) as plant:
-        r = Responder(plant.port, record=True)
+    with SitlPlant(tmp_path, initial_state=airborne(attitude_e123_deg=(20.0, 20.0, 20.0)),
+                   plant_args=("--duration", 0.02)) as plant:
+        r = Responder(plant.port, record=True, system_id=plant.system_id)
         try:
             r.run_to_exit(plant)
         finally:
@@ -194,10 +196,9 @@ def test_initial_attitude_e123_reported_in_state_quaternion_and_odometry(tmp_pat
 def test_disabled_sensor_and_noise_scale_options(tmp_path):
     """--disable-sensor gps sends no HIL_GPS; --noise-scale 0 makes the accelerometer exact."""
     import numpy as np
-    from harness import PlantProcess, Responder
-    with PlantProcess(tmp_path, "--lockstep", "--duration", "1.0", "--disable-sensor", "gps",
-                      "--noise-scale", "0") as plant:
-        r = Responder(plant.port)
+    with SitlPlant(tmp_path, plant_args=("--duration", "1.0", "--disable-sensor", "gps",
+                                         "--noise-scale", "0")) as plant:
+        r = Responder(plant.port, system_id=plant.system_id)
         accel = []
 
         def policy(t, latest):

@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 import yaml
 
-from harness import PlantProcess, Responder, constant_policy
+from gcs_tools.testing import SitlPlant
+from harness import Responder, constant_policy
 from physics_bounds import aero_load_norms, load_bounds
 
 from sitl.model import Model, load_vehicle
@@ -45,9 +46,10 @@ def test_motors_off_tumbling_fall_lands_physically(tmp_path):
         "position_ned_m": [0.0, 0.0, -START_HEIGHT_M], "velocity_ned_m_s": [0.0, 0.0, 0.0],
         "attitude_e123_deg": [150.0, 20.0, 30.0], "body_rates_rad_s": [3.0, -4.0, 2.0],
         "airborne": True}))
-    with PlantProcess(tmp_path, "--lockstep", "--seed", 0, "--duration", DURATION_S,
-                      "--initial-state", init, "--log-rate", 250) as plant:
-        r = Responder(plant.port, constant_policy([0.0] * 4, armed=False))
+    with SitlPlant(tmp_path, seed=0, initial_state=init,
+                   plant_args=("--duration", DURATION_S, "--log-rate", 250)) as plant:
+        r = Responder(plant.port, constant_policy([0.0] * 4, armed=False),
+                      system_id=plant.system_id)
         try:
             r.run_to_exit(plant)
         finally:

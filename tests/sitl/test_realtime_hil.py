@@ -32,9 +32,8 @@ import time
 import numpy as np
 import pytest
 
-from gcs_tools.testing import InstanceLease
-from harness import (REPO, LossyProxy, PlantProcess, SimClient, airborne_args, free_udp_port,
-                     stop_process)
+from gcs_tools.testing import SitlPlant
+from harness import REPO, LossyProxy, SimClient, airborne, stop_process
 
 LOSS = 0.1
 RUN_S = 14.0                       # real seconds of the plant's run (--duration)
@@ -51,16 +50,12 @@ class _RealTimePair:
         self.tmp_path, self.loss, self.run_s, self.plant_args = tmp_path, loss, run_s, plant_args
 
     def __enter__(self) -> "_RealTimePair":
-        self.lease = InstanceLease()
-        n = self.lease.instance
-        # the plant of instance n binds --port + n and takes only system 1 + n, the
-        # autopilot of instance n: a free port for it, less the offset
-        plant_port = free_udp_port()
         tmp = self.tmp_path
-        self.plant = PlantProcess(tmp, "--instance", n, "--duration", self.run_s, "--seed", 3,
-                                  *airborne_args(tmp, z_m=-30.0), *self.plant_args,
-                                  port=plant_port - n).__enter__()
-        self.proxy = LossyProxy(plant_port, loss=self.loss, seed=11).__enter__()
+        # the plant of instance n takes only system 1 + n, the autopilot of instance n
+        self.plant = SitlPlant(tmp, seed=3, lockstep=False, initial_state=airborne(z_m=-30.0),
+                               plant_args=("--duration", self.run_s, *self.plant_args)).start()
+        n = self.plant.instance
+        self.proxy = LossyProxy(self.plant.port, loss=self.loss, seed=11).__enter__()
         # the autopilot's plant address is --plant-port + its instance: the proxy's
         argv = [sys.executable, "-m", "autopilot", "--instance", str(n),
                 "--plant-port", str(self.proxy.port - n), "--estimator", "truth",
@@ -85,9 +80,8 @@ class _RealTimePair:
             stop_process(self.ap)
             self.out.close()
             self.proxy.__exit__(*exc)
-            self.plant.__exit__(*exc)
         finally:
-            self.lease.release()
+            self.plant.close()
 
 
 def _first_command(truth) -> int:
@@ -127,7 +121,7 @@ ACTUATOR_TIMEOUT_S = 0.5
 def test_a_sensor_gap_in_real_time_is_caught_and_flown_safely(tmp_path, gap_s):
     # the gap at 5 s, then 6 s to be back in a hover, and a second to spare
     with _RealTimePair(tmp_path, 0.0, 5.0 + gap_s + 7.0) as pair:
-        client = SimClient(pair.plant.control_port, target_system=1 + pair.lease.instance)
+        client = SimClient(pair.plant.control_port, target_system=pair.plant.system_id)
         try:
             # once the catch is over (as in the loss test), the gap
             deadline = time.monotonic() + 20.0
