@@ -41,7 +41,11 @@ class UdpFlight:
         self.plant = SitlPlant(run_dir, initial_state=initial_state, plant_args=plant_args)
         cfg = AutopilotConfig(instance=self.plant.instance, estimator=estimator,
                               start_airborne=start_airborne, hold_heading_deg=hold_heading_deg)
-        self.ap = Autopilot(cfg, design_schedule())
+        try:
+            self.ap = Autopilot(cfg, design_schedule())
+        except BaseException:
+            self.plant.close()                 # the lease, not held until the worker exits
+            raise
         self.cmd = self.ap.commander
         self.t: list = []
         self.x: list = []          # p(3), v(3) truth (the plant's ODOMETRY)
