@@ -21,6 +21,9 @@ class Float32Registry:
             raise KeyError(name)
         return self.values[name]
 
+    def on_change(self, callback):
+        """Values never change here (the ParamSource contract's other half)."""
+
 
 def test_a_float32_threshold_reads_back_as_its_decimal():
     assert float(np.float32(0.15)) == pytest.approx(0.15000000596, abs=1e-11)
