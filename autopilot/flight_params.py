@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Protocol
+
+from .vehicle_api import ParameterSource
 
 
 @dataclass(frozen=True)
@@ -128,37 +129,26 @@ BY_NAME = {p.name: p for p in FLIGHT_PARAMS}
 DEFAULTS = {p.name: p.default for p in FLIGHT_PARAMS}
 
 
-class ParamSource(Protocol):
-    """What :class:`ParamView` reads the user's values from (the MAVLink face's
-    :class:`autopilot.gcs.params.ParamRegistry`): ``get(name)`` (KeyError, or None, for a
-    name it does not hold) and ``on_change(callback)``, called as ``callback(name,
-    value)`` after every change of a value it holds."""
-
-    def get(self, name: str): ...
-
-    def on_change(self, callback: Callable[[str, float], None]) -> None: ...
-
-
 class ParamView:
     """Reads the user parameters from the MAVLink face's registry, or the defaults.
 
-    ``registry`` is a :class:`ParamSource`; a registry that does not know a name
-    (KeyError, or None returned), or a value that is not finite, falls back to the
-    default; a value outside the record's range is clamped to it (the parameter service
+    ``registry`` is a :class:`~autopilot.vehicle_api.ParameterSource`; a registry that does
+    not know a name (KeyError, or None returned), or a value that is not finite, falls back
+    to the default; a value outside the record's range is clamped to it (the parameter service
     should have refused it).  Overrides (tests, scenarios: :meth:`override`) win over
     both.  The flight logic reads about ten values a frame, so each resolved value is
     kept until the registry says a value changed, an override is set or the registry is
     replaced.
     """
 
-    def __init__(self, registry: ParamSource | None = None, overrides: dict | None = None):
+    def __init__(self, registry: ParameterSource | None = None, overrides: dict | None = None):
         self._overrides = dict(overrides or {})
         self._resolved: dict[str, float] = {}
-        self.registry: ParamSource | None = None
+        self.registry: ParameterSource | None = None
         if registry is not None:
             self.use_registry(registry)
 
-    def use_registry(self, registry: ParamSource) -> None:
+    def use_registry(self, registry: ParameterSource) -> None:
         """Read the user's values from ``registry`` from now on."""
         self.registry = registry
         self._resolved.clear()

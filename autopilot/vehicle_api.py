@@ -37,7 +37,7 @@ from __future__ import annotations
 import enum
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 
 class FlightMode(enum.Enum):
@@ -147,6 +147,10 @@ class ParameterSource(Protocol):
 
     def get(self, name: str) -> Any:
         """The value of ``name`` (KeyError or None: not known here)."""
+
+    def on_change(self, callback: Callable[[str, Any], None]) -> None:
+        """Call ``callback(name, value)`` after every change of a value held here: the
+        flight logic keeps the values it has read until then (:class:`ParamView`)."""
 
 
 class VehicleStatus(Protocol):

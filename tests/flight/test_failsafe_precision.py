@@ -22,7 +22,7 @@ class Float32Registry:
         return self.values[name]
 
     def on_change(self, callback):
-        """Values never change here (the ParamSource contract's other half)."""
+        """Values never change here (ParameterSource's other half)."""
 
 
 def test_a_float32_threshold_reads_back_as_its_decimal():
