@@ -83,6 +83,9 @@ class PlantStatus:
     """Counters and derived values for telemetry and logs."""
     frames: int = 0
     nonfinite_resets: int = 0
+    # frames whose physics was not run: their inputs were those of the frame before, which
+    # ended exactly where it began (a vehicle at rest, see Plant.advance)
+    rest_frames: int = 0
     events: list = field(default_factory=list)
 
 
@@ -116,6 +119,8 @@ class Plant:
         self.frame_index = 0
         self.u_V = np.zeros(4)
         self.status = PlantStatus()
+        self._rest: tuple | None = None       # the inputs of the last frame, if a fixed point
+        self._rest_c = None
         self.reset(initial or InitialState())
 
     # --- state -------------------------------------------------------------------------
@@ -209,7 +214,20 @@ class Plant:
         warm = self.model.warm
         aux = self.model.aux
         u = self.u_V
+        # A vehicle at rest (on the ground, motors off) is a fixed point of the physics: a
+        # frame maps its state, bus voltage, inflow warm start and outputs onto themselves,
+        # bit for bit. The physics is a pure function of these inputs, so a frame whose
+        # inputs are exactly the last frame's ends where that one did, where it began. It
+        # is not run again: at rest each frame is 160 derivatives of the stiff contact.
+        inputs = (x.tobytes(), u.tobytes(), env.tobytes(), warm.tobytes(), aux.tobytes())
+        if inputs == self._rest and c is self._rest_c:
+            self.status.rest_frames += 1
+            self._advance_clock()
+            return
         x = dyn.advance(x, u, c, env, warm, aux, dt, self.steps_per_frame)   # aux refreshed
+        at_rest = (x.tobytes() == inputs[0]
+                   and (env.tobytes(), warm.tobytes(), aux.tobytes()) == inputs[2:])
+        self._rest, self._rest_c = (inputs, c) if at_rest else (None, None)
         if not math.isfinite(x.sum()):
             # Never integrate or emit NaN: fall back to the last good state at rest.
             self.status.nonfinite_resets += 1
@@ -224,6 +242,9 @@ class Plant:
         else:
             self._last_good = x
         self.x = x
+        self._advance_clock()
+
+    def _advance_clock(self) -> None:
         self.time_us += self.frame_us
         self.frame_index += 1
         self.status.frames += 1
