@@ -101,3 +101,21 @@ def test_a_hovering_vehicle_is_never_at_rest():
         _step(plant)
     assert plant.status.rest_frames == 0
     assert np.isfinite(plant.x).all()
+
+
+def test_the_plant_process_says_how_many_frames_it_found_at_rest(tmp_path, warm_kernels):
+    """The plant process, on its gear with a silent-motor autopilot for 1 s: the physics
+    ran for the first two frames only, and its last log line says so."""
+    from gcs_tools.testing import SitlPlant
+    from harness import Responder
+    with SitlPlant(tmp_path, plant_args=("--duration", 1.0)) as plant:
+        r = Responder(plant.port, system_id=plant.system_id)       # motors off, disarmed
+        try:
+            r.run_to_exit(plant)
+        finally:
+            r.close()
+        assert plant.wait(10) == 0, plant.output()
+    out = plant.output()
+    assert "(250 frames, 248 of them at rest," in out, out[-600:]
+    log = plant.truth()
+    assert np.ptp(log["p_d_m"]) == 0.0 and len(log) == 50              # and it stood still
