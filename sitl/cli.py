@@ -164,10 +164,11 @@ def run(args: argparse.Namespace,
              cfg.host, cfg.port, "lockstep" if cfg.lockstep else f"{speed:g}x real time",
              run_dir)
     reason = server.run()
-    log.info("plant stopped at t=%.3f s: %s (%d frames, %d of them at rest, %d bad datagrams, "
-             "%d rejected, %d resent) %d foreign", plant.time_s, reason, plant.status.frames,
-             plant.status.rest_frames, server.link.counters.bad_frames, server.rejected,
-             server.resends, server.foreign)
+    # the counters' part in parentheses keeps its format: tools and tests read it
+    log.info("plant stopped at t=%.3f s: %s (%d frames, %d bad datagrams, %d rejected, "
+             "%d resent) %d foreign, %d frames at rest", plant.time_s, reason,
+             plant.status.frames, server.link.counters.bad_frames, server.rejected,
+             server.resends, server.foreign, plant.status.rest_frames)
     return 0
 
 
