@@ -18,18 +18,14 @@ truth log, to separate the plant from the link.
 from __future__ import annotations
 
 import argparse
-import os
 import socket
 import struct
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 from pymavlink.dialects.v20 import all as mavlink
 
-REPO = Path(__file__).resolve().parents[1]
 HIL_SENSOR_ID = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
 ACT = mavlink.MAVLink_hil_actuator_controls_message
 
@@ -73,70 +69,61 @@ def last_hil_sensor_time(data: bytes) -> int | None:
 def run_process(duration_s: float, ground: bool, controls, spin: bool) -> tuple[float, int]:
     """(wall seconds from the first frame to the plant's exit, frames answered).
 
-    ``spin``: the responder polls its socket without blocking, so its CPU never idles
-    and wakes at once (on this VM a blocked process takes ~0.1 ms to wake up per
-    datagram); otherwise it blocks in recv like an ordinary autopilot.
+    The plant is :class:`gcs_tools.testing.SitlPlant` on an instance of its own; the
+    responder speaks as its autopilot (system 1+N, component 1).  ``spin``: the responder
+    polls its socket without blocking, so its CPU never idles and wakes at once (on this
+    VM a blocked process takes ~0.1 ms to wake up per datagram); otherwise it blocks in
+    recv like an ordinary autopilot.
     """
+    from gcs_tools.testing import SitlPlant
+    initial = None if ground else {"position_ned_m": [0.0, 0.0, -10.0], "airborne": True}
     with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind(("127.0.0.1", 0))
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-        probe.close()
-        args = [sys.executable, "-m", "sitl", "--lockstep", "--port", str(port),
-                "--run-dir", str(tmp), "--duration", str(duration_s)]
-        if not ground:
-            (tmp / "init.yaml").write_text("position_ned_m: [0.0, 0.0, -10.0]\n"
-                                           "airborne: true\n")
-            args += ["--initial-state", str(tmp / "init.yaml")]
-        proc = subprocess.Popen(args, cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO)),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
-            plant = ("127.0.0.1", port)
-            mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-            hello = mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR,
-                                         mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 0).pack(mav)
-            pack = actuator_packer(controls)
-            if spin:
-                sock.setblocking(False)
-            else:
-                sock.settimeout(0.2)
-            frames, t0, idle_since = 0, None, time.monotonic()
-            while True:
-                try:
-                    data = sock.recv(65535)
-                except (socket.timeout, BlockingIOError):
-                    if spin and time.monotonic() - idle_since < 0.2:
+            with SitlPlant(tmp, initial_state=initial,
+                           plant_args=("--duration", duration_s)) as sp:
+                plant = ("127.0.0.1", sp.port)
+                mav = mavlink.MAVLink(None, srcSystem=sp.system_id, srcComponent=1)
+                hello = mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR,
+                                             mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 0).pack(mav)
+                pack = actuator_packer(controls, system_id=sp.system_id)
+                if spin:
+                    sock.setblocking(False)
+                else:
+                    sock.settimeout(0.2)
+                frames, t0, idle_since = 0, None, time.monotonic()
+                while True:
+                    try:
+                        data = sock.recv(65535)
+                    except (socket.timeout, BlockingIOError):
+                        if spin and time.monotonic() - idle_since < 0.2:
+                            continue
+                        if not sp.running():
+                            break
+                        sock.sendto(hello, plant)
+                        idle_since = time.monotonic()
                         continue
-                    if proc.poll() is not None:
+                    idle_since = time.monotonic() if spin else 0.0
+                    t_us = last_hil_sensor_time(data)
+                    if t_us is None:
+                        continue
+                    if t0 is None:
+                        t0 = time.perf_counter()
+                    sock.sendto(pack(t_us), plant)
+                    frames += 1
+                    if t_us >= int(round(duration_s * 1e6)) - 4000:
                         break
-                    sock.sendto(hello, plant)
-                    idle_since = time.monotonic()
-                    continue
-                idle_since = time.monotonic() if spin else 0.0
-                t_us = last_hil_sensor_time(data)
-                if t_us is None:
-                    continue
-                if t0 is None:
-                    t0 = time.perf_counter()
-                sock.sendto(pack(t_us), plant)
-                frames += 1
-                if t_us >= int(round(duration_s * 1e6)) - 4000:
-                    break
-            proc.wait(30)
-            wall = time.perf_counter() - t0
+                sp.wait(30)
+                wall = time.perf_counter() - t0
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
             sock.close()
         return wall, frames
 
 
-def plant_cost(ground: bool, frames: int = 2000) -> tuple[float, float]:
-    """µs per frame of (frame + encode, commands + physics + log) in this process."""
+def plant_cost(ground: bool, controls, frames: int = 2000) -> tuple[float, float]:
+    """µs per frame of (frame + encode, commands + physics + log) in this process, with the
+    process run's commands (on the ground: motors off, the vehicle at rest)."""
     from sitl.model import load_vehicle
     from sitl.plant import InitialState, Plant
     from sitl.server import PlantServer, ServerConfig
@@ -144,8 +131,8 @@ def plant_cost(ground: bool, frames: int = 2000) -> tuple[float, float]:
         plant = Plant(load_vehicle(None), seed=0, initial=None if ground else
                       InitialState(p_ned=(0.0, 0.0, -10.0), airborne=True))
         server = PlantServer(plant, ServerConfig(port=0, lockstep=True, run_dir=Path(tmp)))
-        server.controls = [plant.hover.voltage_V[0] / plant.v_bus] * 4
-        server.armed = True
+        server.controls = list(controls)
+        server.armed = any(c > 0.0 for c in controls)
         for _ in range(20):                             # warm the kernels and caches
             server._encode_frame()
             server._apply_and_advance()
@@ -166,7 +153,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
     ap.add_argument("--ground", action="store_true",
-                    help="rest on the ground (contact sub-steps) instead of hovering")
+                    help="rest on the ground, motors off, instead of hovering (the plant finds "
+                         "the vehicle at rest and skips its physics: docs/architecture.md)")
     args = ap.parse_args()
     from sitl.model import Model
     u_h = Model().trim_hover().voltage_V[0]
@@ -182,7 +170,7 @@ def main() -> None:
         print(f"  {how}: {args.duration:g} simulated s in {wall:.2f} wall s = "
               f"{args.duration / wall:5.1f}x real time ({per[spin] * 1e6:.0f} us per frame "
               f"exchange, {frames} frames)")
-    enc, phys = plant_cost(args.ground)
+    enc, phys = plant_cost(args.ground, controls)
     print(f"  plant's own work per frame (in-process, no socket): sensors + MAVLink encode "
           f"{enc:.0f} us, commands + physics (4 steps) + truth log {phys:.0f} us, total "
           f"{enc + phys:.0f} us = ceiling {4000 / (enc + phys):.1f}x")

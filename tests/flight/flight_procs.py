@@ -99,14 +99,6 @@ class UdpFlight:
                 "sp_mode": np.array(self.sp_modes), "armed": np.array(self.armed)}
 
 
-def gcs_available() -> bool:
-    try:
-        import autopilot.gcs  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 # PX4 custom modes (main mode << 16 | sub mode << 24), the identity the MAVLink face uses
 PX4_MODES = {"altitude": (2, 0), "position": (3, 0), "mission": (4, 4), "hold": (4, 3),
              "return": (4, 5), "land": (4, 6), "takeoff": (4, 2), "offboard": (6, 0)}

@@ -11,10 +11,9 @@ import numpy as np
 import pytest
 
 from autopilot.geo import global_from_ned
-from flight_procs import MavlinkFlight, gcs_available
+from flight_procs import MavlinkFlight
 
 mavsdk = pytest.importorskip("mavsdk")
-pytestmark = pytest.mark.skipif(not gcs_available(), reason="needs the MAVLink face")
 from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk  # noqa: E402
 from mavsdk.plugins.action import Action, ActionResult  # noqa: E402
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan, MissionResult  # noqa: E402
