@@ -1,8 +1,9 @@
-"""Cost of the LQR's per-frame work: the gain schedule's lookup and one command.
+"""Cost of the LQR's per-frame work: the gain schedule's lookup, one command, one log row.
 
 ``Schedule.gains`` runs every frame the working point moves (a mission's speed
 changes; at a fixed point the controller keeps the last gains), and
-``LqrController.command`` every frame.  The setpoint and state are those of a
+``LqrController.command`` and ``ControlLog.append`` (``RUN_DIR/control.npy``) every
+frame.  The setpoint and state are those of a
 vehicle holding 5 m above its start in the in-process loop, on the truth
 estimator, after 3 s.  Each figure is the best of 5 repeats of 20 000 calls, in
 µs per call (the best, because what slows a repeat is the machine, not the
@@ -14,8 +15,11 @@ code); the load average is printed beside them.
 from __future__ import annotations
 
 import os
+import tempfile
 import timeit
+from pathlib import Path
 
+from autopilot.control_log import ControlLog
 from autopilot.schedule import design_schedule
 from gcs_tools.inprocess import InProcessLoop
 from sitl.plant import InitialState
@@ -43,6 +47,12 @@ def main() -> None:
         print(f"Schedule.gains on a grid point      {on_grid:6.1f} us")
         print(f"LqrController.command               "
               f"{best_us(lambda: c.command(sp, x, ap.v_bus, 0.004)):6.1f} us")
+        with tempfile.TemporaryDirectory() as tmp:
+            log = ControlLog(Path(tmp) / "control.npy")
+            st, u = ap.state, ap.u
+            row = best_us(lambda: log.append(3.0, st, sp, u, ap.v_bus, False, True))
+            log.close()
+        print(f"ControlLog.append                   {row:6.1f} us")
     print("load average after: %.2f %.2f %.2f" % os.getloadavg())
 
 

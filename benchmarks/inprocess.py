@@ -11,10 +11,10 @@ the start-up (design cache, take-off), as
   uses one core at most), the figure to set against the goals (>= 40x with the
   truth estimator, >= 20x with the EKF).
 
-Flights: hover (truth: airborne at 10 m from the first frame; EKF: take off to
-5 m on the ground-converged estimate, then hover) and a mission (a 4-waypoint
+Flights: hover (truth: airborne at 5 m from the first frame; EKF: take off to
+5 m on the ground-converged estimate, then hover), a mission (a 4-waypoint
 square of 10 m at 5 m/s cruise, uploaded through the in-memory ground link and
-flown in Mission mode).  The load average of the machine is printed before and
+flown in Mission mode) and ground (on the gear, disarmed, from 2 s on).  The load average of the machine is printed before and
 after.  ``--profile`` adds a cProfile of a truth hover: per-frame time by
 package (plant, autopilot, its face, MAVLink codec, the loop) and the top
 functions.
@@ -92,6 +92,11 @@ def flights(estimator: str, seconds: float, schedule) -> dict:
         _settle(loop, estimator)
         _start_mission(loop)
         out["mission"] = _measure(loop, seconds)
+    # on its gear, disarmed, as a vehicle waits for its take-off: the plant finds it at
+    # rest and skips the physics (docs/architecture.md), the autopilot runs as ever
+    with InProcessLoop.build(estimator=estimator, schedule=schedule) as loop:
+        loop.run_to(2.0)
+        out["ground"] = _measure(loop, seconds)
     return out
 
 

@@ -132,14 +132,25 @@ def test_flight_params_table_and_view():
         view("MPC_XY_CRUSE")                                         # misspelled: an error
 
     class Registry(dict):
+        """A ParameterSource holding what ParamRegistry would refuse; set() announces a
+        change as ParamRegistry.set does, an item assignment does not."""
+
+        def __init__(self, **values):
+            super().__init__(**values)
+            self.listeners = []
+
         def get(self, name):
             return self[name]
 
         def on_change(self, callback):
             self.listeners.append(callback)
 
+        def set(self, name, value):
+            self[name] = value
+            for callback in self.listeners:
+                callback(name, value)
+
     reg = Registry(MPC_XY_CRUISE=1.2, MPC_Z_VEL_MAX_DN=5.0, NAV_ACC_RAD=float("nan"))
-    reg.listeners = []
     view = ParamView(reg)
     assert view("MPC_XY_CRUISE") == 1.2
     assert view("MPC_Z_VEL_MAX_DN") == 1.0          # clamped: far from the vortex ring state
@@ -148,8 +159,7 @@ def test_flight_params_table_and_view():
     # values are kept between frames, and a change the registry announces is read at once
     reg["MPC_XY_CRUISE"] = 2.5
     assert view("MPC_XY_CRUISE") == 1.2
-    for callback in reg.listeners:
-        callback("MPC_XY_CRUISE", 2.5)
+    reg.set("MPC_XY_CRUISE", 2.5)
     assert view("MPC_XY_CRUISE") == 2.5
     view.override("MPC_XY_CRUISE", 0.7)                              # an override wins at once
     assert view("MPC_XY_CRUISE") == 0.7
