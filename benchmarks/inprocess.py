@@ -15,11 +15,11 @@ Flights: hover (truth: airborne at 5 m from the first frame; EKF: take off to
 5 m on the ground-converged estimate, then hover), a mission (a 4-waypoint
 square of 10 m at 5 m/s cruise, uploaded through the in-memory ground link and
 flown in Mission mode) and ground (on the gear, disarmed, from 2 s on).  The load average of the machine is printed before and
-after.  ``--profile`` adds a cProfile of a truth hover: per-frame time by
+after.  ``--profile [truth|ekf]`` adds a cProfile of a hover (truth by default): per-frame time by
 package (plant, autopilot, its face, MAVLink codec, the loop) and the top
 functions.
 
-    python benchmarks/inprocess.py [--seconds 20] [--estimator truth|ekf|all] [--profile]
+    python benchmarks/inprocess.py [--seconds 20] [--estimator truth|ekf|all] [--profile [truth|ekf]]
 """
 
 from __future__ import annotations
@@ -105,9 +105,9 @@ PARTS = (("plant (sitl)", "/sitl/"), ("face (autopilot/gcs)", "/autopilot/gcs/")
          ("loop and wire (gcs_tools)", "/gcs_tools/"), ("numpy", "numpy"))
 
 
-def profile(seconds: float, schedule) -> None:
-    with _loop("truth", schedule) as loop:
-        _settle(loop, "truth")
+def profile(estimator: str, seconds: float, schedule) -> None:
+    with _loop(estimator, schedule) as loop:
+        _settle(loop, estimator)
         frames0 = loop.plant.frame_index
         prof = cProfile.Profile()
         prof.enable()
@@ -125,7 +125,7 @@ def profile(seconds: float, schedule) -> None:
                 break
         else:
             by_part["other (builtins, stdlib)"] += tottime
-    print(f"\ncProfile of a truth hover, {frames} frames, {total / frames * 1e6:.0f} us a frame "
+    print(f"\ncProfile of a {estimator} hover, {frames} frames, {total / frames * 1e6:.0f} us a frame "
           "under the profiler (its overhead inflates every call; the shares are what counts):")
     for name, t in sorted(by_part.items(), key=lambda kv: -kv[1]):
         print(f"  {name:<28} {t / frames * 1e6:7.1f} us  {100 * t / total:5.1f} %")
@@ -138,7 +138,8 @@ def main() -> None:
     ap.add_argument("--estimator", choices=("truth", "ekf", "all"), default="all")
     ap.add_argument("--seconds", type=float, default=20.0,
                     help="simulated seconds measured per flight")
-    ap.add_argument("--profile", action="store_true", help="also profile a truth hover")
+    ap.add_argument("--profile", nargs="?", const="truth", choices=("truth", "ekf"),
+                    help="also profile a hover with this estimator (default: truth)")
     args = ap.parse_args()
     from autopilot.schedule import design_schedule
     schedule = design_schedule()
@@ -152,7 +153,7 @@ def main() -> None:
     load1 = os.getloadavg()
     print(f"load average after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     if args.profile:
-        profile(min(args.seconds, 10.0), schedule)
+        profile(args.profile, min(args.seconds, 10.0), schedule)
 
 
 if __name__ == "__main__":
