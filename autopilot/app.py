@@ -47,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
+from sitl.spare_cpu import SpareCpu
 
 from .attitude import dcm_from_quat
 from .commander import EARTH_RADIUS_M, LANDED_ON_GROUND, SEV_WARNING, Commander
@@ -163,10 +164,13 @@ class Autopilot:
 
     def __init__(self, cfg: AutopilotConfig, schedule,
                  flight_constants: FlightConstants = FlightConstants(),
-                 hil: DatagramTransport | None = None):
+                 hil: DatagramTransport | None = None, spare_cpu: SpareCpu | None = None):
         """``hil``: the HIL link's transport (default a UDP socket on a free loopback port;
-        the in-process loop passes its memory wire). :meth:`run` needs the UDP one."""
+        the in-process loop passes its memory wire). :meth:`run` needs the UDP one.
+        ``spare_cpu``: whether to poll in lockstep now (default: while this process does
+        not wait for a CPU, :class:`sitl.spare_cpu.SpareCpu`)."""
         self.cfg = cfg
+        self.spare_cpu = spare_cpu if spare_cpu is not None else SpareCpu()
         self.system_id = 1 + cfg.instance
         self.hil = MavSocket("127.0.0.1", 0, self.system_id, mavlink.MAV_COMP_ID_AUTOPILOT1,
                              transport=hil)
@@ -476,8 +480,12 @@ class Autopilot:
         self.last_answer = self._actuators.pack(t_us, controls, mode, LOCKSTEP)
         self.hil.sendto(self.last_answer, self.plant_addr)
         self._answered_wall = time.monotonic()
-        if self._partner_fast:
+        # poll for the next frame while the plant answers within the window, and while
+        # the machine has a CPU to spare for it (spare_cpu.py)
+        polling = self._partner_fast and self.spare_cpu.check(self._answered_wall)
+        if polling:
             self._spin_until = self._answered_wall + self.cfg.spin_s
+        self.polled_frames += polling
 
     # --- loop ------------------------------------------------------------------------------
     def say_hello(self) -> None:
@@ -527,6 +535,7 @@ class Autopilot:
     _last_frame_wall = -math.inf
     _answered_wall = -math.inf
     _partner_fast = False
+    polled_frames = 0
     _spin_until = 0.0
     _rpm_fresh = False
     _gap_pending = False

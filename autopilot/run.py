@@ -148,7 +148,8 @@ def run(args: argparse.Namespace,
         ap.run(extra_sockets=face.extra_sockets(), on_idle=face.on_idle)
     finally:
         face.close()
-    log.info("autopilot stopped after %d frames (%d duplicates)", ap.frames, ap.duplicates)
+    log.info("autopilot stopped after %d frames (%d duplicates), %d polled for (%d hold-offs)",
+             ap.frames, ap.duplicates, ap.polled_frames, ap.spare_cpu.hold_offs)
     return 0
 
 

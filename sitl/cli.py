@@ -166,9 +166,11 @@ def run(args: argparse.Namespace,
     reason = server.run()
     # the counters' part in parentheses keeps its format: tools and tests read it
     log.info("plant stopped at t=%.3f s: %s (%d frames, %d bad datagrams, %d rejected, "
-             "%d resent) %d foreign, %d frames at rest", plant.time_s, reason,
+             "%d resent) %d foreign, %d frames at rest, %d polled for (%d hold-offs)",
+             plant.time_s, reason,
              plant.status.frames, server.link.counters.bad_frames, server.rejected,
-             server.resends, server.foreign, plant.status.rest_frames)
+             server.resends, server.foreign, plant.status.rest_frames, server.polled_frames,
+             server.spare_cpu.hold_offs)
     return 0
 
 

@@ -66,6 +66,7 @@ from .model.frames import body_from_ned
 from .plant import Plant
 from .sensors import geodetic_from_ned
 from .simparams import BY_NAME, SimParams
+from .spare_cpu import SpareCpu
 from .truthlog import TruthLog
 
 log = logging.getLogger(__name__)
@@ -117,9 +118,13 @@ class PlantServer:
     """
 
     def __init__(self, plant: Plant, cfg: ServerConfig,
-                 transport: DatagramTransport | None = None):
+                 transport: DatagramTransport | None = None,
+                 spare_cpu: SpareCpu | None = None):
+        """``spare_cpu``: whether to poll in lockstep now (default: while this process does
+        not wait for a CPU, :class:`sitl.spare_cpu.SpareCpu`)."""
         self.plant = plant
         self.cfg = cfg
+        self.spare_cpu = spare_cpu if spare_cpu is not None else SpareCpu()
         self.link = UdpLink(cfg.host, cfg.port, cfg.system_id, COMPONENT_ID, transport)
         self.mav = self.link.mav
         self.control = None               # the explicit control port's link
@@ -145,6 +150,7 @@ class PlantServer:
         self._answer_t_us = 0             # simulated time of the last accepted answer
         self._foreign_logged: set = set()
         self._spin_backoff = 0            # frames left without polling (see _run_lockstep)
+        self.polled_frames = 0            # lockstep frames whose answer was polled for
         self.running = True
         self.params = SimParams(plant, self._counters)
         self.truth = TruthLog(cfg.run_dir / "truth.npy") if cfg.run_dir else None
@@ -592,7 +598,11 @@ class PlantServer:
                 continue
             # poll for the answer unless recent answers came too late for it (more
             # lockstep processes than CPUs: polling would only take CPU from the partner)
+            # or the machine has no CPU to spare for it now (other work would lose it)
             spin_s = self.cfg.spin_s if self._spin_backoff == 0 else 0.0
+            if spin_s > 0.0 and not self.spare_cpu.check(time.monotonic()):
+                spin_s = 0.0
+            self.polled_frames += spin_s > 0.0
             while self.running and self.answered_us != plant.time_us:
                 now = time.monotonic()
                 if self.peer is not None and now - self._sent_at >= self.cfg.resend_timeout_s:

@@ -139,7 +139,7 @@ def test_autopilot_imports_no_gcs_tools_and_of_sitl_only_the_model():
     bad = [f"{where}: {name}" for _, where, name in _all_imports("autopilot")
            if _within(name, "gcs_tools")
            or (_within(name, "sitl") and not _within(name, "sitl.model")
-               and not _within(name, "sitl.errors"))]
+               and not _within(name, "sitl.errors") and not _within(name, "sitl.spare_cpu"))]
     assert not bad, bad
 
 

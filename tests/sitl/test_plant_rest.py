@@ -118,6 +118,8 @@ def test_the_plant_process_says_how_many_frames_it_found_at_rest(tmp_path, warm_
             r.close()
         assert plant.wait(10) == 0, plant.output()
     out = plant.output()
-    assert re.search(r"\(250 frames, .*\) \d+ foreign, 248 frames at rest$", out, re.M), out[-600:]
+    assert re.search(r"\(250 frames, .*\) \d+ foreign, 248 frames at rest, \d+ polled for "
+                     r"\(\d+ hold-offs\)$",
+                     out, re.M), out[-600:]
     log = plant.truth()
     assert np.ptp(log["p_d_m"]) == 0.0 and len(log) == 50              # and it stood still
