@@ -24,9 +24,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -89,10 +91,57 @@ def _first_command(truth) -> int:
     return int(np.flatnonzero(cmd.min(axis=1) > 3.0)[0])
 
 
-def test_ten_percent_hil_loss_in_real_time_hovers_within_half_a_metre(tmp_path):
-    with _RealTimePair(tmp_path, LOSS, RUN_S) as pair:
-        truth = pair.run()
-        dropped, passed = dict(pair.proxy.dropped), dict(pair.proxy.passed)
+ACTUATOR_TIMEOUT_S = 0.5
+GAPS_S = (0.2, 1.0, 3.0)
+
+
+def _open_gap(pair: _RealTimePair, gap_s: float, failures: list) -> None:
+    """Once the catch is over (as in the loss test), a gap of ``gap_s``."""
+    try:
+        client = SimClient(pair.plant.control_port, target_system=pair.plant.system_id)
+        try:
+            deadline = time.monotonic() + 20.0
+            while time.monotonic() < deadline and client.param_get("SIM_TIME") < 5.0:
+                time.sleep(0.05)
+            client.param_set("SIM_DROP_FOR", gap_s)
+        finally:
+            client.close()
+    except Exception as exc:                    # noqa: BLE001 - reported by the fixture
+        failures.append(f"{gap_s} s gap: {exc!r}")
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory):
+    """The four real-time flights of this module, flown at once, each a pair of its own
+    (its own leased instance and proxy).  Real time cannot be sped up, so one after the
+    other they took four flights' wall time (59 s); side by side they take the longest
+    one's.  Eight real-time processes at 250 Hz need about a CPU between them."""
+    out = {}
+    with contextlib.ExitStack() as stack:
+        pairs = {"loss": stack.enter_context(
+            _RealTimePair(tmp_path_factory.mktemp("loss"), LOSS, RUN_S))}
+        for gap_s in GAPS_S:
+            # the gap at 5 s, then 6 s to be back in a hover, and a second to spare
+            pairs[gap_s] = stack.enter_context(_RealTimePair(
+                tmp_path_factory.mktemp(f"gap{gap_s}"), 0.0, 5.0 + gap_s + 7.0))
+        failures: list = []
+        threads = [threading.Thread(target=_open_gap, args=(pairs[g], g, failures))
+                   for g in GAPS_S]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(60.0)
+        for key, pair in pairs.items():
+            truth = pair.run()
+            out[key] = dict(truth=truth, log=pair.autopilot_log(),
+                            dropped=dict(pair.proxy.dropped), passed=dict(pair.proxy.passed))
+        assert not failures, failures
+    return out
+
+
+def test_ten_percent_hil_loss_in_real_time_hovers_within_half_a_metre(flights):
+    f = flights["loss"]
+    truth, dropped, passed = f["truth"], f["dropped"], f["passed"]
     t = truth["t_s"]
     assert t[-1] > RUN_S - 1.0, t[-1]                          # it did run for the time
     # the loss was real: about 10 % each way of some 2500 frames and answers
@@ -114,24 +163,9 @@ def test_ten_percent_hil_loss_in_real_time_hovers_within_half_a_metre(tmp_path):
     print(figures)
 
 
-ACTUATOR_TIMEOUT_S = 0.5
-
-
-@pytest.mark.parametrize("gap_s", [0.2, 1.0, 3.0])
-def test_a_sensor_gap_in_real_time_is_caught_and_flown_safely(tmp_path, gap_s):
-    # the gap at 5 s, then 6 s to be back in a hover, and a second to spare
-    with _RealTimePair(tmp_path, 0.0, 5.0 + gap_s + 7.0) as pair:
-        client = SimClient(pair.plant.control_port, target_system=pair.plant.system_id)
-        try:
-            # once the catch is over (as in the loss test), the gap
-            deadline = time.monotonic() + 20.0
-            while time.monotonic() < deadline and client.param_get("SIM_TIME") < 5.0:
-                time.sleep(0.05)
-            client.param_set("SIM_DROP_FOR", gap_s)
-        finally:
-            client.close()
-        truth = pair.run()
-        log = pair.autopilot_log()
+@pytest.mark.parametrize("gap_s", GAPS_S)
+def test_a_sensor_gap_in_real_time_is_caught_and_flown_safely(flights, gap_s):
+    truth, log = flights[gap_s]["truth"], flights[gap_s]["log"]
     t = truth["t_s"]
     cmd = np.stack([truth[f"u{j}_cmd_V"] for j in range(1, 5)], axis=1)
     # where the gap was: the motors at zero from the actuator time-out on

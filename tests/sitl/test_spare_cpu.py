@@ -73,14 +73,25 @@ def test_the_lockstep_plant_polls_only_when_told_there_is_a_cpu(spare):
                       ServerConfig(port=0, lockstep=True, duration_s=0.2, spin_s=0.002),
                       spare_cpu=says)
     r = Responder(srv.link.address[1], system_id=1)
-    t = threading.Thread(target=r.run, kwargs=dict(until_s=0.2, wall_timeout=60.0),
-                         daemon=True)
+    done = threading.Event()
+
+    def answer():          # every frame; the plant ends at 0.2 s, before a frame at 0.2 s
+        while not done.is_set():
+            try:
+                r.run(until_s=0.2, wall_timeout=0.5)
+            except TimeoutError:
+                pass
+
+    t = threading.Thread(target=answer, daemon=True)
     t.start()
     try:
         assert srv.run() == "duration reached"
     finally:
+        done.set()
         srv.link.close()
         t.join(10.0)
+        r.close()
+    assert not t.is_alive()
     assert srv.plant.status.frames == 50
     assert says.calls > 0
     if spare:
