@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink
-from sitl.spare_cpu import SpareCpu
+from sitl.spare_cpu import PollGate, SpareCpu
 
 from .attitude import dcm_from_quat
 from .commander import EARTH_RADIUS_M, LANDED_ON_GROUND, SEV_WARNING, Commander
@@ -164,7 +164,7 @@ class Autopilot:
 
     def __init__(self, cfg: AutopilotConfig, schedule,
                  flight_constants: FlightConstants = FlightConstants(),
-                 hil: DatagramTransport | None = None, spare_cpu: SpareCpu | None = None):
+                 hil: DatagramTransport | None = None, spare_cpu: PollGate | None = None):
         """``hil``: the HIL link's transport (default a UDP socket on a free loopback port;
         the in-process loop passes its memory wire). :meth:`run` needs the UDP one.
         ``spare_cpu``: whether to poll in lockstep now (default: while this process does

@@ -66,7 +66,7 @@ from .model.frames import body_from_ned
 from .plant import Plant
 from .sensors import geodetic_from_ned
 from .simparams import BY_NAME, SimParams
-from .spare_cpu import SpareCpu
+from .spare_cpu import PollGate, SpareCpu
 from .truthlog import TruthLog
 
 log = logging.getLogger(__name__)
@@ -119,7 +119,7 @@ class PlantServer:
 
     def __init__(self, plant: Plant, cfg: ServerConfig,
                  transport: DatagramTransport | None = None,
-                 spare_cpu: SpareCpu | None = None):
+                 spare_cpu: PollGate | None = None):
         """``spare_cpu``: whether to poll in lockstep now (default: while this process does
         not wait for a CPU, :class:`sitl.spare_cpu.SpareCpu`)."""
         self.plant = plant

@@ -22,11 +22,24 @@ imports ``sitl.errors``) without loading the plant.
 
 from __future__ import annotations
 
+from typing import Protocol
+
 SCHEDSTAT = "/proc/self/schedstat"
 
 
+class PollGate(Protocol):
+    """What the plant's and the autopilot's lockstep loops ask before they poll."""
+
+    hold_offs: int                     # how often polling was stopped (the stop log's figure)
+
+    def check(self, now: float) -> bool:
+        """Whether to poll now (``now``: ``time.monotonic()``)."""
+        ...
+
+
 class SpareCpu:
-    """``check(now)``: whether to poll now (``now``: ``time.monotonic()``)."""
+    """The :class:`PollGate` of this module's docstring: ``check(now)`` is whether to
+    poll now (``now``: ``time.monotonic()``)."""
 
     def __init__(self, every_s: float = 0.1, hold_off_s: float = 2.0,
                  max_wait: float = 0.1, path: str = SCHEDSTAT):

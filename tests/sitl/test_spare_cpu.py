@@ -43,6 +43,16 @@ def test_without_the_kernels_figure_polling_stays_allowed(tmp_path):
     assert missing.check(0.0) and missing.check(1.0) and missing.hold_offs == 0
 
 
+def test_the_gate_and_the_test_double_keep_the_loops_contract():
+    from typing import get_type_hints
+
+    from sitl.spare_cpu import PollGate
+    for gate in (SpareCpu(), _Says(True)):
+        for name in get_type_hints(PollGate):
+            assert isinstance(getattr(gate, name), int), name
+        assert callable(gate.check)
+
+
 def test_the_kernel_counts_a_wait_for_a_cpu():
     """On this machine: the real file, and a figure that grows."""
     spare = SpareCpu()
@@ -53,9 +63,12 @@ def test_the_kernel_counts_a_wait_for_a_cpu():
 
 
 class _Says:
+    """A PollGate with a fixed answer."""
+
     def __init__(self, answer: bool):
         self.answer = answer
         self.calls = 0
+        self.hold_offs = 0
 
     def check(self, now: float) -> bool:
         self.calls += 1
