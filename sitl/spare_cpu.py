@@ -2,8 +2,8 @@
 
 In lockstep the plant polls for the autopilot's answer, and the autopilot for the
 plant's next frame, instead of blocking at once, because a blocked process wakes
-50-100 µs late on a virtual machine, as long as the other side's work for a frame.  Polling pays only while the pair has a CPU each.
-When other work wants the CPUs too (a second vehicle, a test's client, a build), the
+50-100 µs late on a virtual machine, as long as the other side's work for a frame.
+Polling pays only while the pair has a CPU each.  When other work wants the CPUs too (a second vehicle, a test's client, a build), the
 polling process takes its time from them, and everything runs slower than blocking.
 
 The kernel tells a process how long it waited, runnable, for a CPU: the second field
@@ -16,8 +16,8 @@ about ``every_s / (every_s + hold_off_s)`` of the time (5 % with the defaults);
 idle, all the time.  Where the file cannot be read, the answer is always yes, as
 before this check.
 
-Both processes use this module: it imports nothing, so the autopilot may (as it
-imports ``sitl.errors``) without loading the plant.
+Both processes use this module: it imports nothing of the plant, so the autopilot
+may (as it imports ``sitl.errors``) without loading it.
 """
 
 from __future__ import annotations
@@ -38,8 +38,7 @@ class PollGate(Protocol):
 
 
 class SpareCpu:
-    """The :class:`PollGate` of this module's docstring: ``check(now)`` is whether to
-    poll now (``now``: ``time.monotonic()``)."""
+    """The :class:`PollGate` that reads this process's run delay (module docstring)."""
 
     def __init__(self, every_s: float = 0.1, hold_off_s: float = 2.0,
                  max_wait: float = 0.1, path: str = SCHEDSTAT):
@@ -65,7 +64,7 @@ class SpareCpu:
         if delay is None:
             self._next, self._spare = float("inf"), True     # never again: always yes
             return True
-        if self._since is not None and self._spare:
+        if self._since is not None:                          # a window of polling ends
             wall0, delay0 = self._since
             waited = (delay - delay0) * 1e-9 / max(now - wall0, 1e-9)
             if waited > self.max_wait:
